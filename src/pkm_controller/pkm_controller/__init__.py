@@ -1,0 +1,1 @@
+"""pkm_controller: control stack of a three-axis parallel-kinematics machine tool."""

@@ -1,0 +1,95 @@
+"""Entry point of `./pkm`.
+
+Builds the argument parser from the verbs found in `cli/verb/` (one small class per verb, as in
+ros2cli) and maps errors to exit codes in one place.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from pkm_controller import errors
+from pkm_controller.cli.verb import Verb, discover_verbs
+
+# Exit codes, in one place. 1 means "the command ran and the outcome is not ok" (an unreachable
+# pose, a refused move); the others mean the command itself could not do its job.
+EXIT_OK = 0
+EXIT_NOT_OK = 1
+EXIT_USAGE = 2
+EXIT_CONFIG = 3
+EXIT_INPUT = 4
+EXIT_BAG = 5
+EXIT_ROS = 6
+EXIT_TIMEOUT = 7
+EXIT_INTERRUPTED = 130
+
+_ERROR_EXIT_CODES: list[tuple[type[BaseException], int]] = [
+    (errors.ConfigError, EXIT_CONFIG),
+    (errors.InputError, EXIT_INPUT),
+    (errors.BagError, EXIT_BAG),
+    (errors.RosEnvironmentError, EXIT_ROS),
+    (errors.CommandTimeout, EXIT_TIMEOUT),
+    (errors.PkmError, EXIT_NOT_OK),
+]
+
+
+def exit_code_for(error: BaseException) -> int:
+    """The exit code of an error raised by a verb."""
+    for error_type, code in _ERROR_EXIT_CODES:
+        if isinstance(error, error_type):
+            return code
+    return EXIT_NOT_OK
+
+
+def build_parser(verbs: Sequence[Verb]) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pkm",
+        description="Control stack of the pkm parallel-kinematics machine tool "
+        "(metres and radians everywhere).",
+    )
+    top = parser.add_subparsers(dest="verb", metavar="VERB")
+    groups: dict[str, argparse._SubParsersAction[argparse.ArgumentParser]] = {}
+    group_parsers: dict[str, argparse.ArgumentParser] = {}
+    for verb in sorted(verbs, key=lambda v: v.name):
+        words = verb.name.split()
+        if len(words) == 1:
+            sub = top.add_parser(words[0], help=verb.help, description=verb.description or verb.help)
+        else:
+            group, name = words
+            if group not in groups:
+                group_parser = top.add_parser(group, help=verb.group_help or f"{group} commands")
+                group_parsers[group] = group_parser
+                groups[group] = group_parser.add_subparsers(dest="subverb", metavar="SUBVERB")
+            sub = groups[group].add_parser(name, help=verb.help, description=verb.description or verb.help)
+        verb.add_arguments(sub)
+        sub.set_defaults(_verb=verb)
+    for group, group_parser in group_parsers.items():
+        group_parser.set_defaults(_group_parser=group_parser)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    verbs = discover_verbs()
+    parser = build_parser(verbs)
+    args = parser.parse_args(argv)
+    verb: Verb | None = getattr(args, "_verb", None)
+    if verb is None:
+        group_parser = getattr(args, "_group_parser", None)
+        (group_parser or parser).print_help()
+        return EXIT_USAGE
+    try:
+        return int(verb.main(args))
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except errors.PkmError as error:
+        print(f"pkm {verb.name}: error: {error}", file=sys.stderr)
+        return exit_code_for(error)
+    except BrokenPipeError:
+        return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())
