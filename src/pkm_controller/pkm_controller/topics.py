@@ -1,0 +1,84 @@
+"""Names, types and QoS of every topic and service of the machine, in one place.
+
+Pure data (no rclpy import): nodes turn a `QosSpec` into an rclpy QoSProfile in `conversions`.
+Each QoS choice carries its reason. Stream depths are sized so that a recorder or a subscriber
+that is briefly descheduled on a 2-core machine loses nothing at the control rate (a depth of 10
+lost up to 2 % of a 1 kHz stream here, see ../shared/design/system.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+BASE_FRAME = "pkm_base"
+"""Frame of tool setpoints and poses: origin at the isotropic point S, x = e1, y = e2, z = e3."""
+
+JOINT_NAMES = ("rho1", "rho2", "rho3")
+"""Joint order everywhere: the three prismatic actuators, metres."""
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    reliable: bool
+    depth: int
+    transient_local: bool
+    reason: str
+
+
+# Commands must not be dropped, and a late joiner must not act on an old one: reliable, volatile.
+COMMAND_QOS = QosSpec(True, 10, False, "commands: none may be lost, none replayed to late joiners")
+# High-rate streams (500 Hz to 1 kHz): reliable so that the recorder gets every sample, deep enough
+# to ride out a scheduling hiccup of ~0.1 s.
+STREAM_QOS = QosSpec(True, 200, False, "control-rate stream: recorded losslessly, ~0.1 s of slack")
+# diagnostic_updater's default: reliable, depth 10, at about 1 Hz.
+DIAGNOSTICS_QOS = QosSpec(True, 10, False, "diagnostics at ~1 Hz, as diagnostic_updater")
+# rclpy's /rosout publisher is reliable + transient local (depth 1000); a volatile reliable
+# subscriber is compatible with it.
+ROSOUT_QOS = QosSpec(True, 1000, False, "compatible with rclpy's transient-local /rosout")
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    name: str
+    type: str  # "pkg/msg/Type"
+    qos: QosSpec
+    description: str
+
+
+TOOL_SETPOINT = TopicSpec("/pkm/tool_setpoint", "pkm_interfaces/msg/ToolSetpoint", COMMAND_QOS,
+                          "Cartesian tool setpoint (input)")
+TOOL_TRAJECTORY = TopicSpec("/pkm/tool_trajectory", "pkm_interfaces/msg/ToolTrajectory", COMMAND_QOS,
+                            "streamed tool trajectory of timed waypoints (input)")
+JOINT_COMMANDS = TopicSpec("/pkm_controller/joint_trajectory", "trajectory_msgs/msg/JointTrajectory",
+                           STREAM_QOS, "joint commands: one point (positions, velocities) per control period")
+CONTROLLER_STATE = TopicSpec("/pkm_controller/controller_state", "pkm_interfaces/msg/ControllerState",
+                             STREAM_QOS, "reference, feedback, error, mode and status of the IK controller")
+JOINT_STATES = TopicSpec("/joint_states", "sensor_msgs/msg/JointState", STREAM_QOS,
+                         "measured joint positions (m), velocities (m/s), efforts (N)")
+TOOL_POSE = TopicSpec("/pkm/tool_pose", "geometry_msgs/msg/PoseStamped", STREAM_QOS,
+                      "measured tool pose by direct kinematics")
+MARGINS_COMMANDED = TopicSpec("/pkm/margins/commanded", "pkm_interfaces/msg/SingularityMargins",
+                              STREAM_QOS, "watchdog margins on the commanded pose")
+MARGINS_MEASURED = TopicSpec("/pkm/margins/measured", "pkm_interfaces/msg/SingularityMargins",
+                             STREAM_QOS, "watchdog margins on the measured pose")
+DIAGNOSTICS = TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS,
+                        "diagnostics of every node at ~1 Hz")
+ROSOUT = TopicSpec("/rosout", "rcl_interfaces/msg/Log", ROSOUT_QOS, "log messages of every node")
+
+MACHINE_TOPICS: tuple[TopicSpec, ...] = (
+    TOOL_SETPOINT, TOOL_TRAJECTORY, JOINT_COMMANDS, CONTROLLER_STATE, JOINT_STATES, TOOL_POSE,
+    MARGINS_COMMANDED, MARGINS_MEASURED, DIAGNOSTICS, ROSOUT,
+)
+"""Every topic of the machine; the recorder records all of them."""
+
+# Services.
+CONTROLLER_ENABLE = ("/pkm_controller/enable", "pkm_interfaces/srv/SetEnabled")
+CONTROLLER_HALT = ("/pkm_controller/halt", "pkm_interfaces/srv/Halt")
+CONTROLLER_RESET_FAULTS = ("/pkm_controller/reset_faults", "pkm_interfaces/srv/ResetFaults")
+PLANT_RESET_FAULTS = ("/pkm_plant/reset_faults", "pkm_interfaces/srv/ResetFaults")
+
+# Node names.
+CONTROLLER_NODE = "pkm_controller"
+WATCHDOG_NODE = "pkm_watchdog"
+PLANT_NODE = "pkm_plant"
+RECORDER_NODE = "pkm_recorder"
