@@ -18,6 +18,25 @@ work() { echo "bootstrap: $*" >&2; }
 
 hash_files() { sha256sum "$@" | sha256sum | cut -c1-16; }
 
+# --- 0. system tools: the interface build needs cmake and a C/C++ compiler; a Debian python3
+# without ensurepip needs python3-venv. Installed with apt when missing and we are root.
+missing=()
+command -v cmake >/dev/null 2>&1 || missing+=(cmake)
+command -v g++ >/dev/null 2>&1 || missing+=(g++)
+command -v make >/dev/null 2>&1 || missing+=(make)
+if [ ! -x "$VENV/bin/python" ] && ! "${PKM_PYTHON:-python3}" -c 'import ensurepip' >/dev/null 2>&1; then
+  missing+=(python3-venv)
+fi
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    work "installing system packages: ${missing[*]}"
+    apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
+  else
+    echo "bootstrap: missing system packages: ${missing[*]} (install them, e.g. with apt-get)" >&2
+    exit 2
+  fi
+fi
+
 # --- 1. virtual environment ----------------------------------------------------------------
 lock_hash=$(hash_files "$ROOT/requirements.lock")
 if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$VENV/.pkm-lock" 2>/dev/null)" != "$lock_hash" ]; then
