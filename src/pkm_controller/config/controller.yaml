@@ -1,0 +1,21 @@
+# Parameters of the IK controller (node pkm_controller). Units: m, rad, s.
+pkm_controller:
+  ros__parameters:
+    machine_file: ""              # "" = src/pkm_controller/config/machine.yaml
+    control_rate_hz: 500.0        # Hz
+    command_timeout_s: 0.5        # refuse setpoints whose header.stamp is older (zero stamp = now)
+    require_watchdog: true        # no margins from the watchdog -> halt ("watchdog silent")
+    watchdog_timeout_s: 0.5       # s
+    following_error_limit: 0.02   # m, feedback vs the reference in force at the feedback's stamp (per joint) that faults the controller; the plant's own 10 mm check is the tighter one
+    arrival_feedback_tolerance: 5.0e-5  # m
+    feedback_timeout_s: 0.2       # s without joint_states -> hold
+    start_enabled: true
+    max_feed: 0.2                 # m/s
+    default_feed: 0.05            # m/s
+    max_accel: 1.0                # m/s^2
+    max_beta_rate: 1.0            # rad/s
+    max_beta_accel: 5.0           # rad/s^2
+    arrival_tolerance: 1.0e-6     # m or rad
+    decelerate_threshold: 0.15    # combined margin, dimensionless
+    halt_threshold: 0.03
+    leaving_multiplier: 1.5

@@ -1,0 +1,17 @@
+# Parameters of the simulated plant (node pkm_plant). Units: m, m/s, N, s.
+pkm_plant:
+  ros__parameters:
+    machine_file: ""
+    plant_rate_hz: 1000.0         # Hz, servo step and publish rate (LinuxCNC servo period: 1 ms)
+    command_timeout_s: 0.2        # s, stale commands -> controlled stop (0.2, not 0.1: a loaded 2-core host deschedules a Python node for ~0.1 s)
+    following_error_limit: 0.01   # m, faults the axis (named); 10 mm rides out ~0.15 s stalls of a loaded host at 0.065 m/s
+    position_gain: 200.0          # 1/s
+    drive_lag_s: 0.005            # s
+    encoder_resolution: 1.0e-6    # m
+    drive_headroom: 1.5           # drive velocity/acceleration capability over the joint limits the controller plans with
+    tool_load: [0.0, 0.0, 0.0]    # fx N, fy N, torque about j N m
+    # Fault injection, settable at run time:
+    lost_feedback: false
+    stuck_axis: -1
+    noise_std: 0.0                # m
+    seed: 0

@@ -1,0 +1,495 @@
+"""Verbs that run or drive the machine: up, move, run, watch, demo, halt, enable, reset.
+
+Heavy imports (rclpy, the launcher, numpy) happen inside main(), so that `./pkm --help` is fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from pkm_controller import errors
+from pkm_controller.cli.verb import Verb
+
+NODE_CHOICES = ("controller", "watchdog", "plant", "recorder")
+_STATUS_NAMES = {0: "OK", 1: "REFUSED_NON_FINITE", 2: "REFUSED_FRAME", 3: "REFUSED_STALE",
+                 4: "REFUSED_OUTSIDE_WORKSPACE", 5: "REFUSED_UNREACHABLE", 6: "REFUSED_JOINT_LIMIT",
+                 7: "REFUSED_SINGULARITY", 8: "REFUSED_DISABLED", 9: "HALTED_BY_WATCHDOG", 10: "FAULT"}
+_MODE_NAMES = {0: "DISABLED", 1: "HOLD", 2: "SETPOINT", 3: "TRAJECTORY", 4: "HALTED", 5: "FAULT"}
+_WATCHDOG_NAMES = {-1: "INVALID_INPUT", 0: "OK", 1: "DECELERATE_APPROACHING", 2: "HALT", 5: "JOINT_BOUND",
+                   6: "DECELERATE_LEAVING", 7: "STALE_INPUT"}
+
+
+def _finite(value: str) -> float:
+    """argparse type: a float; NaN and inf are accepted here so that the controller refuses them
+    with its own status (the point of the refusal tests), not the parser."""
+    try:
+        return float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {value!r}") from None
+
+
+def _client(name: str) -> Any:
+    try:
+        from pkm_controller.machine_client import MachineClient
+    except ImportError as error:  # no rclpy or no pkm_interfaces build
+        raise errors.RosEnvironmentError(f"ROS environment missing: {error}") from None
+    return MachineClient(name)
+
+
+def _wait_machine(client: Any, timeout_s: float) -> None:
+    if not client.wait_ready(timeout_s):
+        raise errors.CommandTimeout(
+            f"no controller state or joint states within {timeout_s:g} s: is the machine up (./pkm up)?")
+
+
+def _print_result(result: Any, what: str) -> int:
+    state = result.state
+    if result.outcome == "arrived":
+        pose = ", ".join(f"{v:.6f}" for v in state.feedback_tool)
+        err = max(abs(float(v)) for v in state.error_positions)
+        print(f"{what}: arrived at ({pose}) (m, m, rad) in {result.elapsed_s:.2f} s; "
+              f"max joint error {err:.2e} m")
+        return 0
+    if result.outcome == "timeout":
+        raise errors.CommandTimeout(f"{what}: no arrival within the timeout ({result.reason})")
+    print(f"{what}: {result.outcome}: {_STATUS_NAMES.get(result.status, result.status)}: {result.reason}")
+    return 1
+
+
+# --- up ------------------------------------------------------------------------------------------
+
+class UpVerb(Verb):
+    name = "up"
+    help = "bring up the simulated machine (controller, watchdog, plant, recorder) until Ctrl-C"
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--machine", default="", help="machine YAML file (default: config/machine.yaml)")
+        parser.add_argument("--only", nargs="+", choices=NODE_CHOICES, default=(), metavar="NODE",
+                            help="start only these nodes (e.g. plant on one host, controller watchdog "
+                                 "on another of the same DDS domain)")
+        parser.add_argument("--single-process", action="store_true",
+                            help="controller, watchdog and plant in one process (one executor)")
+        parser.add_argument("--run-name", default="run", help="name of the recorded bag")
+        parser.add_argument("--bag", default="", help="bag path (default bags/<UTC time>_<run name>.mcap)")
+        parser.add_argument("--no-record", action="store_true", help="do not start the recorder")
+        parser.add_argument("--ready-timeout", type=float, default=20.0, help="seconds to wait for the nodes")
+
+    def main(self, args: argparse.Namespace) -> int:
+        from pkm_controller.launcher import Launcher, LaunchOptions
+
+        options = LaunchOptions(machine_file=args.machine, only=args.only,
+                                single_process=args.single_process, record=not args.no_record,
+                                run_name=args.run_name, bag_path=args.bag)
+        stop = threading.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+        launcher = Launcher(options)
+        try:
+            for child in launcher.start():
+                print(f"started {child.name} (pid {child.pid}): {' '.join(child.nodes)}", flush=True)
+            launcher.wait_ready(args.ready_timeout)
+            print("machine up" + (f"; recording to {launcher.bag_path}" if launcher.bag_path else "")
+                  + "; Ctrl-C to stop", flush=True)
+            while not stop.is_set():
+                dead = [c for c in launcher.children if not c.running()]
+                if dead:
+                    for child in dead:
+                        print(f"{child.name} (pid {child.pid}) exited with code {child.popen.returncode}",
+                              file=sys.stderr)
+                    break
+                stop.wait(0.2)
+        finally:
+            codes = launcher.stop()
+            print("stopped: " + ", ".join(f"{name} (exit {code})" for name, code in codes.items()), flush=True)
+            if launcher.bag_path:
+                print(f"bag: {launcher.bag_path}")
+        return 0 if stop.is_set() else 1
+
+
+# --- move, run -----------------------------------------------------------------------------------
+
+class MoveVerb(Verb):
+    name = "move"
+    help = "send one tool setpoint X Y BETA (m, m, rad) and wait until it arrives or is refused"
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("x", type=_finite, help="x, m")
+        parser.add_argument("y", type=_finite, help="y, m")
+        parser.add_argument("beta", type=_finite, help="beta, rad (degrees with --deg)")
+        parser.add_argument("--feed", type=float, default=0.0, help="feed, m/s (0 = controller default)")
+        parser.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for arrival")
+        parser.add_argument("--deg", action="store_true", help="BETA in degrees")
+        parser.add_argument("--frame", default="pkm_base", help=argparse.SUPPRESS)
+
+    def main(self, args: argparse.Namespace) -> int:
+        beta = math.radians(args.beta) if args.deg else args.beta
+        client = _client("pkm_move")
+        try:
+            _wait_machine(client, min(10.0, args.timeout))
+            stamp = client.send_setpoint(args.x, args.y, beta, feed=args.feed, frame_id=args.frame)
+            return _print_result(client.wait_result(stamp, args.timeout), "move")
+        finally:
+            client.close()
+
+
+def run_program(client: Any, steps: list[Any], timeout_s: float, verbose: bool = True) -> tuple[int, str]:
+    """Stream a part program step by step (each move waits for arrival, dwell waits);
+    returns (exit code, verdict)."""
+    t0 = time.monotonic()
+    for index, step in enumerate(steps, 1):
+        label = f"line {step.line} ({step.text.strip()})"
+        if step.kind == "dwell":
+            if verbose:
+                print(f"[{index}/{len(steps)}] {label}: dwell {step.dwell_s:g} s", flush=True)
+            time.sleep(step.dwell_s)
+            continue
+        feed = 1e3 if step.kind == "rapid" else step.feed  # rapid: clamped to the controller's max
+        stamp = client.send_setpoint(step.x, step.y, step.beta, feed=feed)
+        remaining = timeout_s - (time.monotonic() - t0)
+        if remaining <= 0:
+            raise errors.CommandTimeout(f"program timeout of {timeout_s:g} s reached at {label}")
+        result = client.wait_result(stamp, remaining)
+        if result.outcome == "timeout":
+            raise errors.CommandTimeout(f"{label}: no arrival within the timeout ({result.reason})")
+        if not result.ok:
+            return 1, (f"{label}: {result.outcome}: {_STATUS_NAMES.get(result.status, result.status)}: "
+                       f"{result.reason}")
+        if verbose:
+            print(f"[{index}/{len(steps)}] {label}: arrived ({step.x:.4f}, {step.y:.4f}, {step.beta:.4f}) "
+                  f"in {result.elapsed_s:.2f} s", flush=True)
+    return 0, f"program done: {len(steps)} steps in {time.monotonic() - t0:.1f} s"
+
+
+def _start_pose(client: Any) -> tuple[float, float, float]:
+    state = client.get("state")
+    return (float(state.reference_tool[0]), float(state.reference_tool[1]), float(state.reference_tool[2]))
+
+
+class RunVerb(Verb):
+    name = "run"
+    help = "stream a part program (CSV of waypoints or G-code G0/G1/G4) to the machine"
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("file", help="part program: .csv, .ngc, .gcode, .nc, .tap")
+        parser.add_argument("--timeout", type=float, default=300.0, help="seconds for the whole program")
+
+    def main(self, args: argparse.Namespace) -> int:
+        from pkm_controller.part_program import load_part_program
+
+        if not Path(args.file).is_file():
+            raise errors.InputError(f"{args.file}: no such file")
+        client = _client("pkm_run")
+        try:
+            _wait_machine(client, 10.0)
+            steps = load_part_program(args.file, _start_pose(client))
+            code, verdict = run_program(client, steps, args.timeout)
+            print(verdict)
+            return code
+        finally:
+            client.close()
+
+
+# --- halt, enable, reset -------------------------------------------------------------------------
+
+def _service_verdict(what: str, response: Any) -> int:
+    if response is None:
+        raise errors.CommandTimeout(f"{what}: service not available (is the machine up?)")
+    print(f"{what}: {'ok' if response.success else 'refused'}: {response.message}")
+    return 0 if response.success else 1
+
+
+class HaltVerb(Verb):
+    name = "halt"
+    help = "stop motion with a controlled deceleration and hold"
+
+    def main(self, args: argparse.Namespace) -> int:
+        client = _client("pkm_halt")
+        try:
+            return _service_verdict("halt", client.halt())
+        finally:
+            client.close()
+
+
+class EnableVerb(Verb):
+    name = "enable"
+    help = "enable (or with --off disable) motion"
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--off", action="store_true", help="disable motion (hold)")
+
+    def main(self, args: argparse.Namespace) -> int:
+        client = _client("pkm_enable")
+        try:
+            return _service_verdict("enable", client.enable(not args.off))
+        finally:
+            client.close()
+
+
+class ResetVerb(Verb):
+    name = "reset"
+    help = "clear latched faults of the plant and the controller"
+
+    def main(self, args: argparse.Namespace) -> int:
+        client = _client("pkm_reset")
+        try:
+            plant, controller = client.reset_faults()
+            code = _service_verdict("plant reset", plant) if plant is not None else 0
+            return max(code, _service_verdict("controller reset", controller))
+        finally:
+            client.close()
+
+
+# --- watch ---------------------------------------------------------------------------------------
+
+_LEVEL_STYLE = {0: "green", 1: "yellow", 2: "red", 3: "magenta"}
+_LEVEL_NAME = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+
+
+def _watchdog_level(status: int) -> int:
+    return {0: 0, 1: 1, 6: 1, 5: 1, 2: 2, -1: 2, 7: 3}.get(status, 2)
+
+
+def render_tables(client: Any) -> Any:
+    """A rich renderable of the machine's live state (margins, joints, controller, diagnostics)."""
+    from rich.console import Group
+    from rich.table import Table
+    from rich.text import Text
+
+    from pkm_controller.conversions import diagnostic_level
+
+    def cell(value: float, fmt: str = "{:.4f}") -> str:
+        return fmt.format(value) if math.isfinite(value) else str(value)
+
+    margins = Table(title="singularity margins (dimensionless)", expand=True)
+    for col in ("source", "status", "scale", "margin", "binding", "lambda_1", "lambda_2", "m_a", "m_b",
+                "x [m]", "y [m]", "beta [rad]"):
+        margins.add_column(col)
+    for key in ("commanded", "measured"):
+        m = client.get(key)
+        if m is None:
+            margins.add_row(key, Text("no data", style="magenta"))
+            continue
+        style = _LEVEL_STYLE[_watchdog_level(int(m.status))]
+        margins.add_row(key, Text(_WATCHDOG_NAMES.get(int(m.status), str(m.status)), style=style),
+                        cell(m.velocity_scale, "{:.2f}"), Text(cell(m.margin), style=style), m.binding,
+                        cell(m.lambda_1), cell(m.lambda_2), cell(m.m_a), cell(m.m_b),
+                        cell(m.x), cell(m.y), cell(m.beta))
+    joints = Table(title="/joint_states", expand=True)
+    for col in ("joint", "position [m]", "velocity [m/s]", "effort [N]", "reference [m]", "error [m]"):
+        joints.add_column(col)
+    js, state = client.get("joints"), client.get("state")
+    if js is not None:
+        for i, name in enumerate(js.name):
+            ref = f"{state.reference_positions[i]:.6f}" if state is not None else "-"
+            err = f"{state.error_positions[i]:.2e}" if state is not None else "-"
+            joints.add_row(name, cell(js.position[i], "{:.6f}"), cell(js.velocity[i], "{:.4f}"),
+                           cell(js.effort[i], "{:.2f}") if i < len(js.effort) else "-", ref, err)
+    controller = Table(title="controller", expand=True)
+    for col in ("mode", "status", "reason", "reference (x, y, beta)", "goal", "arrived"):
+        controller.add_column(col)
+    if state is not None:
+        level = 2 if state.status == 10 else (1 if state.status != 0 else 0)
+        controller.add_row(_MODE_NAMES.get(state.mode, str(state.mode)),
+                           Text(_STATUS_NAMES.get(state.status, str(state.status)), style=_LEVEL_STYLE[level]),
+                           state.reason, ", ".join(f"{v:.4f}" for v in state.reference_tool),
+                           ", ".join(f"{v:.4f}" for v in state.goal_tool), str(state.arrived))
+    diag = Table(title="/diagnostics", expand=True)
+    for col in ("name", "level", "message", "hardware_id"):
+        diag.add_column(col)
+    with client._lock:
+        statuses = sorted(client.diagnostics.items())
+    for name, status in statuses:
+        level = diagnostic_level(status.level)
+        diag.add_row(name, Text(_LEVEL_NAME.get(level, str(level)), style=_LEVEL_STYLE.get(level, "red")),
+                     status.message, status.hardware_id)
+    return Group(controller, margins, joints, diag)
+
+
+class WatchVerb(Verb):
+    name = "watch"
+    help = "live terminal table of margins, joint states and diagnostics"
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--once", action="store_true", help="print one snapshot and exit")
+        parser.add_argument("--rate", type=float, default=5.0, help="refresh rate, Hz")
+        parser.add_argument("--wait", type=float, default=3.0, help="seconds to gather data first (--once)")
+
+    def main(self, args: argparse.Namespace) -> int:
+        from rich.console import Console
+        from rich.live import Live
+
+        client = _client("pkm_watch")
+        try:
+            console = Console()
+            if args.once:
+                # Diagnostics come at ~1 Hz: gather a little before the snapshot.
+                client.wait_for(lambda: client.get("joints") is not None and len(client.diagnostics) >= 3,
+                                args.wait)
+                time.sleep(min(1.2, args.wait))
+                console.print(render_tables(client))
+                return 0 if client.get("joints") is not None else 1
+            with Live(render_tables(client), console=console, refresh_per_second=args.rate) as live:
+                while True:
+                    time.sleep(1.0 / args.rate)
+                    live.update(render_tables(client))
+        finally:
+            client.close()
+
+
+# --- demo ----------------------------------------------------------------------------------------
+
+class DemoVerb(Verb):
+    name = "demo"
+    help = "bring the machine up, run the demo part program, shut down, print a summary and plots"
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--program", default="", help="part program (default config/demo_part.ngc)")
+        parser.add_argument("--timeout", type=float, default=180.0, help="seconds for the program")
+        parser.add_argument("--no-plot", action="store_true", help="skip the figures")
+
+    def main(self, args: argparse.Namespace) -> int:
+        from pkm_controller.launcher import CONFIG_DIR, Launcher, LaunchOptions
+        from pkm_controller.part_program import load_part_program
+
+        program = Path(args.program) if args.program else CONFIG_DIR / "demo_part.ngc"
+        if not program.is_file():
+            raise errors.InputError(f"{program}: no such part program")
+        launcher = Launcher(LaunchOptions(run_name="demo", quiet=True))
+        code, verdict = 1, "not run"
+        try:
+            for child in launcher.start():
+                print(f"started {child.name} (pid {child.pid})", flush=True)
+            launcher.wait_ready(30.0)
+            print(f"machine up; recording to {launcher.bag_path}", flush=True)
+            client = _client("pkm_demo")
+            try:
+                _wait_machine(client, 15.0)
+                steps = load_part_program(str(program), _start_pose(client))
+                print(f"running {program} ({len(steps)} steps)", flush=True)
+                code, verdict = run_program(client, steps, args.timeout, verbose=False)
+            finally:
+                client.close()
+        finally:
+            codes = launcher.stop()
+            print("stopped: " + ", ".join(f"{n} (exit {c})" for n, c in codes.items()), flush=True)
+        print(verdict)
+        bag = launcher.bag_path
+        if not bag or not Path(bag).is_file():
+            raise errors.BagError(f"the recorder did not leave a bag (path: {bag})")
+        print(format_summary(summarise_bag(bag)))
+        print(f"bag: {bag}")
+        if not args.no_plot:
+            try:
+                from pkm_controller.bag import plot as bag_plot
+            except ImportError as error:
+                print(f"plots skipped: {error}")
+            else:
+                for figure in bag_plot.plot_bag(bag):
+                    print(f"figure: {figure}")
+        return code
+
+
+# --- the run summary (from the recorded bag) ------------------------------------------------------
+
+def summarise_bag(bag: str) -> dict[str, Any]:
+    """Tracking error, margin minima and watchdog/controller events of a recorded run, computed
+    from the bag's /pkm_controller/controller_state and /pkm/margins/* messages."""
+    from pkm_interfaces.msg import ControllerState, SingularityMargins
+    from rclpy.serialization import deserialize_message
+
+    from pkm_controller import topics
+    from pkm_controller.bag.reader import read_bag
+
+    wanted = {topics.CONTROLLER_STATE.name, topics.MARGINS_COMMANDED.name, topics.MARGINS_MEASURED.name}
+    raw, report = read_bag(bag, wanted)
+    types = {topics.CONTROLLER_STATE.name: ControllerState, topics.MARGINS_COMMANDED.name: SingularityMargins,
+             topics.MARGINS_MEASURED.name: SingularityMargins}
+    t0 = raw[0].log_time if raw else 0
+    xy_errors: list[float] = []
+    beta_errors: list[float] = []
+    joint_errors: list[float] = []
+    events: list[tuple[float, str]] = []
+    minima: dict[str, dict[str, float]] = {"commanded": {}, "measured": {}}
+    last_status: dict[str, int] = {}
+    last_controller: tuple[int, int, str] | None = None
+    counts = {name: 0 for name in wanted}
+    for message in raw:
+        topic = message.channel.topic
+        msg = deserialize_message(message.data, types[topic])
+        counts[topic] += 1
+        t = (message.log_time - t0) * 1e-9
+        if topic == topics.CONTROLLER_STATE.name:
+            ex, ey, eb = (float(v) for v in msg.error_tool)
+            if all(math.isfinite(v) for v in (ex, ey, eb)):
+                xy_errors.append(math.hypot(ex, ey))
+                beta_errors.append(abs(eb))
+            joint_errors.extend(abs(float(v)) for v in msg.error_positions if math.isfinite(v))
+            key = (int(msg.mode), int(msg.status), msg.reason)
+            if last_controller is None or key[1] != last_controller[1]:
+                if last_controller is not None or key[1] != 0:
+                    events.append((t, f"controller: {_STATUS_NAMES.get(key[1], key[1])} "
+                                      f"(mode {_MODE_NAMES.get(key[0], key[0])}){': ' + key[2] if key[2] else ''}"))
+            last_controller = key
+            continue
+        source = msg.source or topic.rsplit("/", 1)[-1]
+        status = int(msg.status)
+        if last_status.get(source) != status:
+            if source in last_status or status != 0:
+                events.append((t, f"watchdog {source}: {_WATCHDOG_NAMES.get(status, status)}: {msg.reason}"))
+            last_status[source] = status
+        if status in (7, -1):  # stale or invalid: no margins to take the minimum of
+            continue
+        table = minima[source]
+        for field in ("margin", "lambda_1", "det_a", "m_a", "m_b"):
+            value = float(getattr(msg, field))
+            if math.isfinite(value):
+                table[field] = min(table.get(field, math.inf), value)
+        value = float(msg.lambda_2)
+        if math.isfinite(value):
+            table["lambda_2 (max)"] = max(table.get("lambda_2 (max)", -math.inf), value)
+
+    def rms(values: list[float]) -> float:
+        return math.sqrt(sum(v * v for v in values) / len(values)) if values else math.nan
+
+    duration = (raw[-1].log_time - t0) * 1e-9 if raw else 0.0
+    return {
+        "bag": bag, "complete": report.complete, "duration_s": duration, "counts": counts,
+        "xy_error_max": max(xy_errors, default=math.nan), "xy_error_rms": rms(xy_errors),
+        "beta_error_max": max(beta_errors, default=math.nan), "beta_error_rms": rms(beta_errors),
+        "joint_error_max": max(joint_errors, default=math.nan),
+        "minima": minima, "events": events,
+    }
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """The summary as printed by `./pkm demo`."""
+    c = summary["counts"]
+    lines = [
+        "== run summary (from the bag)",
+        f"duration {summary['duration_s']:.1f} s; messages: " + ", ".join(f"{k} {v}" for k, v in c.items())
+        + ("" if summary["complete"] else " (bag not finalised: read by linear scan)"),
+        "tracking error (controller reference - measured, as published by the controller):",
+        f"  tool x-y: max {summary['xy_error_max'] * 1e3:.3f} mm, RMS {summary['xy_error_rms'] * 1e3:.3f} mm",
+        f"  beta:     max {summary['beta_error_max'] * 1e3:.3f} mrad, RMS {summary['beta_error_rms'] * 1e3:.3f} mrad",
+        f"  joints:   max {summary['joint_error_max'] * 1e3:.3f} mm",
+        "margins over the run (dimensionless; lambda band [1/3, 3], leg-3 threshold 0.2):",
+    ]
+    for source, table in summary["minima"].items():
+        if table:
+            lines.append(f"  {source}: " + ", ".join(
+                f"{('min ' + k) if not k.endswith('(max)') else ('max ' + k[:-6])} {v:.4f}"
+                for k, v in table.items()))
+        else:
+            lines.append(f"  {source}: no margins recorded")
+    events = summary["events"]
+    lines.append(f"events ({len(events)}):" if events else "events: none")
+    for t, text in events:
+        lines.append(f"  t = {t:7.3f} s  {text}")
+    return "\n".join(lines)

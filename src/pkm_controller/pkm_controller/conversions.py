@@ -1,0 +1,246 @@
+"""Every conversion between ROS messages and the core's plain types, and QosSpec -> QoSProfile.
+
+The nodes stay thin: they call these functions and never build messages field by field
+themselves. Units are those of the messages: metres, radians, seconds, newtons.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from builtin_interfaces.msg import Duration as DurationMsg
+from builtin_interfaces.msg import Time as TimeMsg
+from geometry_msgs.msg import PoseStamped
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from pkm_controller import topics
+
+Pose = tuple[float, float, float]
+Triple = tuple[float, float, float]
+
+CONTROL_INPUT_QOS = topics.QosSpec(
+    True, 5, False,
+    "control input (feedback, commands, margins) of a node that acts on the newest sample only: "
+    "a short queue, so that a node that fell behind on a loaded machine drops old samples instead "
+    "of acting on a backlog (reliable, so compatible with the publishers' reliable streams)")
+
+
+def qos_profile(spec: topics.QosSpec) -> QoSProfile:
+    """The rclpy QoSProfile of a QosSpec (keep-last history of spec.depth samples)."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=spec.depth,
+        reliability=ReliabilityPolicy.RELIABLE if spec.reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.transient_local
+                    else DurabilityPolicy.VOLATILE),
+    )
+
+
+# --- time -------------------------------------------------------------------------------------
+
+def time_to_ns(stamp: TimeMsg) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_time(ns: int) -> TimeMsg:
+    """Integer nanoseconds -> builtin_interfaces/Time."""
+    return TimeMsg(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def seconds_to_duration(seconds: float) -> DurationMsg:
+    """Seconds (>= 0) -> builtin_interfaces/Duration."""
+    ns = max(0, round(seconds * 1e9))
+    return DurationMsg(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def duration_to_seconds(duration: DurationMsg) -> float:
+    """builtin_interfaces/Duration -> seconds."""
+    return float(duration.sec) + float(duration.nanosec) * 1e-9
+
+
+def stamp_age_s(stamp: TimeMsg, now_ns: int) -> float | None:
+    """Age of a header stamp in seconds (negative: in the future); None for a zero stamp."""
+    ns = time_to_ns(stamp)
+    if ns == 0:
+        return None
+    return (now_ns - ns) * 1e-9
+
+
+def same_stamp(a: TimeMsg, b: TimeMsg) -> bool:
+    """True when two stamps are equal to the nanosecond."""
+    return int(a.sec) == int(b.sec) and int(a.nanosec) == int(b.nanosec)
+
+
+# --- tool space -------------------------------------------------------------------------------
+
+def setpoint_pose(msg: object) -> Pose:
+    """(x, y, beta) of a pkm_interfaces/ToolSetpoint or ToolWaypoint (m, m, rad)."""
+    return (float(msg.x), float(msg.y), float(msg.beta))  # type: ignore[attr-defined]
+
+
+def make_setpoint(x: float, y: float, beta: float, *, feed: float, stamp: TimeMsg,
+                  frame_id: str = topics.BASE_FRAME) -> object:
+    """A pkm_interfaces/ToolSetpoint (m, m, rad, feed m/s; 0 = the controller's default)."""
+    from pkm_interfaces.msg import ToolSetpoint
+
+    msg = ToolSetpoint()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.x, msg.y, msg.beta, msg.feed_rate = float(x), float(y), float(beta), float(feed)
+    return msg
+
+
+def make_trajectory(waypoints: Sequence[tuple[float, float, float, float, float]], *,
+                    stamp: TimeMsg, frame_id: str = topics.BASE_FRAME) -> object:
+    """A pkm_interfaces/ToolTrajectory from (time_from_start s, x m, y m, beta rad, feed m/s)."""
+    from pkm_interfaces.msg import ToolTrajectory, ToolWaypoint
+
+    msg = ToolTrajectory()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    for t, x, y, beta, feed in waypoints:
+        point = ToolWaypoint()
+        point.time_from_start = seconds_to_duration(t)
+        point.x, point.y, point.beta, point.feed_rate = float(x), float(y), float(beta), float(feed)
+        msg.points.append(point)
+    return msg
+
+
+def pose_stamped(pose: Pose, psi: float, stamp: TimeMsg, frame_id: str = topics.BASE_FRAME) -> PoseStamped:
+    """geometry_msgs/PoseStamped of a tool pose: position (x, y, 0) m, orientation = rotation by
+    beta (rad) about j = (cos psi, sin psi, 0), as a unit quaternion."""
+    x, y, beta = pose
+    msg = PoseStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = float(x), float(y), 0.0
+    half = 0.5 * beta
+    s = math.sin(half)
+    msg.pose.orientation.x = math.cos(psi) * s
+    msg.pose.orientation.y = math.sin(psi) * s
+    msg.pose.orientation.z = 0.0
+    msg.pose.orientation.w = math.cos(half)
+    return msg
+
+
+def pose_from_pose_stamped(msg: PoseStamped, psi: float) -> Pose:
+    """Inverse of pose_stamped: (x, y, beta) with beta the signed angle about j (rad)."""
+    q = msg.pose.orientation
+    along_j = q.x * math.cos(psi) + q.y * math.sin(psi)
+    return (float(msg.pose.position.x), float(msg.pose.position.y), 2.0 * math.atan2(along_j, q.w))
+
+
+# --- joint space ------------------------------------------------------------------------------
+
+def joint_state(stamp: TimeMsg, positions: Sequence[float], velocities: Sequence[float],
+                efforts: Sequence[float]) -> JointState:
+    """sensor_msgs/JointState of the three actuators (m, m/s, N), names rho1..rho3."""
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.name = list(topics.JOINT_NAMES)
+    msg.position = [float(v) for v in positions]
+    msg.velocity = [float(v) for v in velocities]
+    msg.effort = [float(v) for v in efforts]
+    return msg
+
+
+def joint_positions(msg: JointState) -> Triple | None:
+    """(rho1, rho2, rho3) in metres from a JointState in any joint order; None when a joint is
+    missing or a value is not finite (lost feedback)."""
+    return _by_name(msg.name, msg.position)
+
+
+def joint_velocities(msg: JointState) -> Triple | None:
+    """(rho1_dot, rho2_dot, rho3_dot) in m/s, or None when missing or not finite."""
+    return _by_name(msg.name, msg.velocity)
+
+
+def _by_name(names: Sequence[str], values: Sequence[float]) -> Triple | None:
+    if len(values) != len(names):
+        return None
+    lookup = dict(zip(names, values, strict=True))
+    try:
+        out = tuple(float(lookup[name]) for name in topics.JOINT_NAMES)
+    except KeyError:
+        return None
+    if not all(math.isfinite(v) for v in out):
+        return None
+    return (out[0], out[1], out[2])
+
+
+def joint_command(stamp: TimeMsg, positions: Sequence[float], velocities: Sequence[float],
+                  period_s: float) -> JointTrajectory:
+    """trajectory_msgs/JointTrajectory with one point (positions m, velocities m/s) due one
+    control period after the header stamp, as sent to JointTrajectoryController's
+    ~/joint_trajectory topic."""
+    msg = JointTrajectory()
+    msg.header.stamp = stamp
+    msg.header.frame_id = topics.BASE_FRAME
+    msg.joint_names = list(topics.JOINT_NAMES)
+    point = JointTrajectoryPoint()
+    point.positions = [float(v) for v in positions]
+    point.velocities = [float(v) for v in velocities]
+    point.time_from_start = seconds_to_duration(period_s)
+    msg.points = [point]
+    return msg
+
+
+def command_point(msg: JointTrajectory) -> tuple[Triple, Triple] | None:
+    """(positions m, velocities m/s) of the first point of a JointTrajectory, reordered to
+    rho1..rho3; None when the message is unusable (missing joints, no point, non-finite)."""
+    if not msg.points:
+        return None
+    point = msg.points[0]
+    positions = _by_name(msg.joint_names, point.positions)
+    if positions is None:
+        return None
+    if len(point.velocities) == 0:
+        return positions, (0.0, 0.0, 0.0)
+    velocities = _by_name(msg.joint_names, point.velocities)
+    if velocities is None:
+        return None
+    return positions, velocities
+
+
+# --- margins ----------------------------------------------------------------------------------
+
+def margins_message(*, stamp: TimeMsg, source: str, pose: Pose, margins: object | None,
+                    margin: float, binding: str, thresholds: object, watchdog: object,
+                    velocity_scale: float, status: int, reason: str) -> object:
+    """A pkm_interfaces/SingularityMargins from kinematics.Margins (or None: fields NaN),
+    kinematics.Thresholds and safety.WatchdogConfig."""
+    from pkm_interfaces.msg import SingularityMargins
+
+    msg = SingularityMargins()
+    msg.header.stamp = stamp
+    msg.header.frame_id = topics.BASE_FRAME
+    msg.source = source
+    msg.x, msg.y, msg.beta = (float(v) for v in pose)
+    nan = float("nan")
+    for field in ("lambda_1", "lambda_2", "det_a", "serial_1", "serial_2", "m_a", "m_b"):
+        setattr(msg, field, float(getattr(margins, field)) if margins is not None else nan)
+    msg.margin = float(margin)
+    msg.binding = binding
+    msg.lambda_min = float(thresholds.lambda_min)  # type: ignore[attr-defined]
+    msg.lambda_max = float(thresholds.lambda_max)  # type: ignore[attr-defined]
+    msg.leg3_min = float(thresholds.leg3_min)  # type: ignore[attr-defined]
+    msg.decelerate_threshold = float(watchdog.decelerate_threshold)  # type: ignore[attr-defined]
+    msg.halt_threshold = float(watchdog.halt_threshold)  # type: ignore[attr-defined]
+    msg.leaving_multiplier = float(watchdog.leaving_multiplier)  # type: ignore[attr-defined]
+    msg.velocity_scale = float(velocity_scale)
+    msg.status = int(status)
+    msg.reason = reason
+    return msg
+
+
+# --- diagnostics ------------------------------------------------------------------------------
+
+def diagnostic_level(msg_level: object) -> int:
+    """DiagnosticStatus.level as an int (rclpy gives a one-byte bytes object)."""
+    if isinstance(msg_level, bytes | bytearray):
+        return int(msg_level[0]) if msg_level else 0
+    return int(msg_level)  # type: ignore[call-overload]

@@ -1,0 +1,255 @@
+"""`./pkm up`: start the machine's nodes, wait until each is up, stop them all cleanly.
+
+Each node runs in its own process by default (`python -m pkm_controller.nodes.<x>_node --ros-args
+-r __node:=<name> --params-file config/<x>.yaml -p machine_file:=...`), so that a subset
+(`--only plant`) can run on another host of the same DDS domain: nothing here assumes shared
+memory or one process. `single_process` runs controller, watchdog and plant in one process with
+one executor (the recorder keeps its own process, so that it can finalise its bag last).
+
+Readiness: a node is up when its first /diagnostics status ("<node>: ...") is seen (every pkm
+node publishes diagnostics within ~1 s of construction); the recorder is up when it prints
+`recording to <path>`. Stopping: controller first (the plant then brings the axes to a controlled
+stop), recorder last; each child by its PID with SIGINT, then SIGTERM, then SIGKILL after
+timeouts. Children also get SIGTERM from the kernel if the launcher itself dies (PR_SET_PDEATHSIG).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pkm_controller import errors, topics
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+CONFIG_DIR = PACKAGE_DIR.parent / "config"
+
+NODES = ("controller", "watchdog", "plant", "recorder")
+NODE_NAMES = {"controller": topics.CONTROLLER_NODE, "watchdog": topics.WATCHDOG_NODE,
+              "plant": topics.PLANT_NODE, "recorder": topics.RECORDER_NODE}
+NODE_MODULES = {name: f"pkm_controller.nodes.{name}_node" for name in NODES}
+# Stop order: commands first (the plant stops the axes on its own), the recorder last.
+STOP_ORDER = ("controller", "watchdog", "plant", "recorder", "machine")
+
+
+@dataclass
+class LaunchOptions:
+    """What to start. params: extra `name:=value` overrides per node (tests use them)."""
+
+    machine_file: str = ""
+    only: Sequence[str] = ()
+    single_process: bool = False
+    record: bool = True
+    run_name: str = "run"
+    bag_path: str = ""
+    params: dict[str, list[str]] = field(default_factory=dict)
+    quiet: bool = False
+
+    def selected(self) -> list[str]:
+        chosen = list(self.only) if self.only else list(NODES)
+        for name in chosen:
+            if name not in NODES:
+                raise errors.InputError(f"unknown node '{name}': choose from {', '.join(NODES)}")
+        if not self.record and not self.only:
+            chosen.remove("recorder")
+        return chosen
+
+
+def _die_with_parent() -> None:
+    # Linux prctl(PR_SET_PDEATHSIG, SIGTERM): no orphan survives a killed launcher.
+    with contextlib.suppress(OSError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+
+
+@dataclass
+class Child:
+    name: str
+    argv: list[str]
+    popen: subprocess.Popen[bytes]
+    nodes: tuple[str, ...]
+    lines: list[str] = field(default_factory=list)
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def running(self) -> bool:
+        return self.popen.poll() is None
+
+
+def ros_args(node: str, options: LaunchOptions) -> list[str]:
+    """--ros-args of one node: its name, its YAML file and the overrides."""
+    args = ["--ros-args", "-r", f"__node:={NODE_NAMES[node]}"]
+    params_file = CONFIG_DIR / f"{node}.yaml"
+    if params_file.exists():
+        args += ["--params-file", str(params_file)]
+    if node != "recorder" and options.machine_file:
+        args += ["-p", f"machine_file:={Path(options.machine_file).resolve()}"]
+    if node == "recorder":
+        args += ["-p", f"run_name:={options.run_name}"]
+        if options.bag_path:
+            args += ["-p", f"output_path:={Path(options.bag_path).resolve()}"]
+    for override in options.params.get(node, []):
+        args += ["-p", override]
+    return args
+
+
+class Launcher:
+    """Starts, watches and stops the machine's processes. Use as a context manager."""
+
+    def __init__(self, options: LaunchOptions) -> None:
+        self.options = options
+        self.children: list[Child] = []
+        self.bag_path: str | None = None
+
+    # --- start -------------------------------------------------------------------------------
+
+    def _spawn(self, name: str, argv: list[str], nodes: tuple[str, ...]) -> Child:
+        popen = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                 start_new_session=True, preexec_fn=_die_with_parent)
+        child = Child(name, argv, popen, nodes)
+        threading.Thread(target=self._pump, args=(child,), daemon=True).start()
+        self.children.append(child)
+        return child
+
+    def _pump(self, child: Child) -> None:
+        """Forward a child's output, prefixed with its name, and catch the recorder's path."""
+        assert child.popen.stdout is not None
+        for raw in child.popen.stdout:
+            line = raw.decode(errors="replace").rstrip()
+            child.lines.append(line)
+            if line.startswith("recording to "):
+                self.bag_path = line[len("recording to "):].strip()
+            if not self.options.quiet:
+                print(f"[{child.name}] {line}", flush=True)
+
+    def start(self) -> list[Child]:
+        selected = self.options.selected()
+        python = sys.executable
+        machine_nodes = [n for n in ("controller", "watchdog", "plant") if n in selected]
+        if self.options.single_process and machine_nodes:
+            argv = [python, "-m", "pkm_controller.launcher", "--single-process", *machine_nodes, "--"]
+            args: list[str] = []
+            for node in machine_nodes:
+                node_args = ros_args(node, self.options)[3:]  # no __node remap in one process
+                args += node_args
+            argv += ["--ros-args", *[a for a in args if a != "--ros-args"]]
+            self._spawn("machine", argv, tuple(NODE_NAMES[n] for n in machine_nodes))
+        else:
+            for node in machine_nodes:
+                self._spawn(node, [python, "-m", NODE_MODULES[node], *ros_args(node, self.options)],
+                            (NODE_NAMES[node],))
+        if "recorder" in selected:
+            self._spawn("recorder", [python, "-u", "-m", NODE_MODULES["recorder"],
+                                     *ros_args("recorder", self.options)], (NODE_NAMES["recorder"],))
+        return self.children
+
+    def wait_ready(self, timeout_s: float = 20.0) -> None:
+        """Block until every node is up; raise RosEnvironmentError naming the ones that are not."""
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from pkm_controller.conversions import qos_profile
+
+        waiting = {n for c in self.children for n in c.nodes if n != topics.RECORDER_NODE}
+        seen: set[str] = set()
+        context = rclpy.Context()
+        rclpy.init(context=context)
+        try:
+            probe = rclpy.create_node("pkm_launcher_probe", context=context)
+            probe.create_subscription(
+                DiagnosticArray, topics.DIAGNOSTICS.name,
+                lambda msg: seen.update(s.name.split(":")[0] for s in msg.status),
+                qos_profile(topics.DIAGNOSTICS.qos))
+            executor = rclpy.executors.SingleThreadedExecutor(context=context)
+            executor.add_node(probe)
+            deadline = time.monotonic() + timeout_s
+            recorder = any(topics.RECORDER_NODE in c.nodes for c in self.children)
+            while time.monotonic() < deadline:
+                for child in self.children:
+                    if not child.running():
+                        tail = "\n".join(child.lines[-15:])
+                        raise errors.RosEnvironmentError(
+                            f"{child.name} (pid {child.pid}) exited with code {child.popen.returncode} "
+                            f"during start-up:\n{tail}")
+                if waiting <= seen and (not recorder or self.bag_path is not None):
+                    return
+                executor.spin_once(timeout_sec=0.1)
+            missing = sorted(waiting - seen) + (["pkm_recorder"] if recorder and self.bag_path is None else [])
+            raise errors.RosEnvironmentError(f"not up within {timeout_s:g} s: {', '.join(missing)}")
+        finally:
+            rclpy.try_shutdown(context=context)
+
+    # --- stop --------------------------------------------------------------------------------
+
+    def stop(self, grace_s: float = 5.0) -> dict[str, int | None]:
+        """Stop every child by PID (SIGINT, SIGTERM, SIGKILL); returns the exit codes."""
+        codes: dict[str, int | None] = {}
+        ordered = sorted(self.children, key=lambda c: STOP_ORDER.index(c.name))
+        for child in ordered:
+            # The recorder gets longer: it finalises (indexes, summary) its bag on SIGINT.
+            first_wait = grace_s * (3 if child.name == "recorder" else 1)
+            for sig, wait_s in ((signal.SIGINT, first_wait), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+                if not child.running():
+                    break
+                try:
+                    os.kill(child.pid, sig)
+                except ProcessLookupError:
+                    break
+                try:
+                    child.popen.wait(wait_s)
+                except subprocess.TimeoutExpired:
+                    continue
+            codes[child.name] = child.popen.poll()
+        return codes
+
+    def __enter__(self) -> Launcher:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+# --- single-process mode ------------------------------------------------------------------------
+
+def _run_single_process(nodes: Sequence[str], ros_arguments: list[str]) -> None:
+    """Run the given machine nodes in this process, one executor."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    from pkm_controller.nodes.controller_node import ControllerNode
+    from pkm_controller.nodes.plant_node import PlantNode
+    from pkm_controller.nodes.watchdog_node import WatchdogNode
+
+    classes = {"controller": ControllerNode, "watchdog": WatchdogNode, "plant": PlantNode}
+    rclpy.init(args=[sys.argv[0], *ros_arguments])
+    executor = SingleThreadedExecutor()
+    started = []
+    try:
+        for name in nodes:
+            node = classes[name]()
+            started.append(node)
+            executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in reversed(started):
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    argv = sys.argv[1:]
+    if argv and argv[0] == "--single-process":
+        split = argv.index("--")
+        _run_single_process(argv[1:split], argv[split + 1:])

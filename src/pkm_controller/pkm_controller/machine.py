@@ -1,0 +1,244 @@
+"""Machine file (YAML, metres and radians) <-> `kinematics.Geometry`.
+
+Uses PyYAML, so it is not part of the numpy-only core. Every field is validated on load; an
+error names the file, the field (dotted path, e.g. `joint_limits.rho2.lower`) and the bad value
+(`errors.MachineFileError`).
+
+Schema (all keys required except `thresholds.singular_tolerance`; `workspace` and
+`joint_limits` may be `null`; no other keys allowed):
+
+    name: paper-default
+    L: 1.0                      # parallelogram leg length, m
+    L1: 1.0                     # |B3 P|, m
+    L2: 1.8                     # |A3 B3|, m
+    psi: 0.785398...            # direction of the rotation axis j from e1, rad
+    center: [0.0, 0.0]          # centre C of the useful workspace square, m
+    workspace: {side: 0.5, angle: 0.785398...}   # square side (m), side direction from e1 (rad)
+    beta_range: [-0.8, 0.8]     # rad
+    thresholds: {lambda_min: 0.333..., lambda_max: 3.0, leg3_min: 0.2, singular_tolerance: 1.0e-6}
+    joint_limits:
+      rho1: {lower: -1.45, upper: -0.55, velocity: 0.5, acceleration: 5.0, effort: 2000.0}
+      rho2: {...}
+      rho3: {...}
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pkm_controller.errors import ConfigError, MachineFileError
+from pkm_controller.kinematics import (
+    AxisLimits,
+    Geometry,
+    JointLimits,
+    Thresholds,
+    Workspace,
+)
+
+_TOP_KEYS = ("name", "L", "L1", "L2", "psi", "center", "workspace", "beta_range", "thresholds",
+             "joint_limits")
+_THRESHOLD_KEYS = ("lambda_min", "lambda_max", "leg3_min", "singular_tolerance")
+_THRESHOLD_OPTIONAL = ("singular_tolerance",)
+_WORKSPACE_KEYS = ("side", "angle")
+_AXIS_KEYS = ("lower", "upper", "velocity", "acceleration", "effort")
+_JOINTS = ("rho1", "rho2", "rho3")
+
+
+def package_dir() -> Path:
+    """Directory of the pkm_controller Python package."""
+    return Path(__file__).resolve().parent
+
+
+def default_machine_path() -> Path:
+    """The default machine file: `<package dir>/../config/machine.yaml` (source tree) first,
+    then `$AMENT_PREFIX_PATH/*/share/pkm_controller/config/machine.yaml` (colcon install)."""
+    candidates = [package_dir().parent / "config" / "machine.yaml"]
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            candidates.append(Path(prefix) / "share" / "pkm_controller" / "config" / "machine.yaml")
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    raise ConfigError("no default machine file found; looked in: "
+                      + ", ".join(str(c) for c in candidates))
+
+
+class _Reader:
+    """Typed access to the parsed YAML with errors that name the field."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, field: str, value: object, problem: str) -> MachineFileError:
+        return MachineFileError(self.source, field, value, problem)
+
+    def mapping(self, value: object, field: str, keys: tuple[str, ...],
+                optional: tuple[str, ...] = ()) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            raise self.fail(field or "<top level>", value, "must be a mapping")
+        for key in value:
+            if key not in keys:
+                where = f"{field}.{key}" if field else str(key)
+                raise self.fail(where, value[key], f"unknown field (expected one of {', '.join(keys)})")
+        for key in keys:
+            if key not in value and key not in optional:
+                where = f"{field}.{key}" if field else key
+                raise self.fail(where, None, "missing field")
+        return value
+
+    def number(self, value: object, field: str, *, positive: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(field, value, "must be a number")
+        number = float(value)
+        if not math.isfinite(number):
+            raise self.fail(field, value, "must be finite")
+        if positive and not number > 0.0:
+            raise self.fail(field, value, "must be > 0")
+        return number
+
+    def pair(self, value: object, field: str) -> tuple[float, float]:
+        if not isinstance(value, list) or len(value) != 2:
+            raise self.fail(field, value, "must be a list of two numbers")
+        return (self.number(value[0], f"{field}[0]"), self.number(value[1], f"{field}[1]"))
+
+
+def _parse(data: object, source: str) -> Geometry:
+    read = _Reader(source)
+    top = read.mapping(data, "", _TOP_KEYS)
+    name = top["name"]
+    if not isinstance(name, str) or not name.strip():
+        raise read.fail("name", name, "must be a non-empty string")
+    L = read.number(top["L"], "L", positive=True)
+    L1 = read.number(top["L1"], "L1", positive=True)
+    L2 = read.number(top["L2"], "L2", positive=True)
+    psi = read.number(top["psi"], "psi")
+    center = read.pair(top["center"], "center")
+    beta_range = read.pair(top["beta_range"], "beta_range")
+    if not beta_range[0] <= 0.0 <= beta_range[1]:
+        raise read.fail("beta_range", top["beta_range"], "must be [low, high] with low <= 0 <= high")
+
+    raw_t = read.mapping(top["thresholds"], "thresholds", _THRESHOLD_KEYS, _THRESHOLD_OPTIONAL)
+    t_values = {key: read.number(raw_t[key], f"thresholds.{key}", positive=True)
+                for key in _THRESHOLD_KEYS if key in raw_t}
+    try:
+        thresholds = Thresholds(**t_values)
+    except ConfigError as error:
+        raise read.fail("thresholds", raw_t, str(error)) from None
+
+    workspace = None
+    if top["workspace"] is not None:
+        raw_w = read.mapping(top["workspace"], "workspace", _WORKSPACE_KEYS)
+        workspace = Workspace(center, read.number(raw_w["side"], "workspace.side", positive=True),
+                              read.number(raw_w["angle"], "workspace.angle"))
+
+    joint_limits = None
+    if top["joint_limits"] is not None:
+        raw_j = read.mapping(top["joint_limits"], "joint_limits", _JOINTS)
+        axes = []
+        for joint in _JOINTS:
+            field = f"joint_limits.{joint}"
+            raw_a = read.mapping(raw_j[joint], field, _AXIS_KEYS)
+            values = {key: read.number(raw_a[key], f"{field}.{key}",
+                                       positive=key in ("velocity", "acceleration", "effort"))
+                      for key in _AXIS_KEYS}
+            if not values["lower"] < values["upper"]:
+                raise read.fail(f"{field}.upper", raw_a["upper"],
+                                f"must be greater than lower = {raw_a['lower']!r}")
+            axes.append(AxisLimits(**values))
+        joint_limits = JointLimits((axes[0], axes[1], axes[2]))
+
+    try:
+        return Geometry(L=L, L1=L1, L2=L2, psi=psi, center=center, thresholds=thresholds,
+                        joint_limits=joint_limits, workspace=workspace, beta_range=beta_range,
+                        name=name)
+    except ConfigError as error:  # cross-field checks of the core
+        raise read.fail("<machine>", None, str(error)) from None
+
+
+def load_machine(path: str | os.PathLike[str] | None = None) -> Geometry:
+    """The Geometry of a machine file (None: the default file, see `default_machine_path`).
+
+    Raises MachineFileError naming the file, the field and the bad value.
+    """
+    file_path = default_machine_path() if path is None else Path(path)
+    source = str(file_path)
+    try:
+        text = file_path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise MachineFileError(source, "<file>", source, f"cannot read: {error.strerror}") from None
+    return parse_machine(text, source)
+
+
+def parse_machine(text: str, source: str = "<string>") -> Geometry:
+    """The Geometry of machine-file text (source names it in errors)."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise MachineFileError(source, "<file>", None, f"not valid YAML: {error}") from None
+    return _parse(data, source)
+
+
+def _num(value: float) -> str:
+    # repr() of a float round-trips exactly through YAML; ints are written as floats so that the
+    # file reads the same as a hand-written one.
+    text = repr(float(value))
+    if "e" in text and "." not in text.split("e")[0]:
+        mantissa, exponent = text.split("e")
+        text = f"{mantissa}.0e{exponent}"  # YAML 1.1 floats need a dot before the exponent
+    return text
+
+
+def dump_machine(geometry: Geometry, comment: str = "") -> str:
+    """Machine-file text (the schema of this module) of a Geometry; `load_machine` reads it back
+    to an equal Geometry. comment: optional extra header lines (without '#').
+
+    Raises ConfigError if geometry.workspace.center differs from geometry.center (the file has
+    one centre C).
+    """
+    g = geometry
+    t = g.thresholds
+    if g.workspace is not None and g.workspace.center != g.center:
+        # The schema has one centre: the square is centred on C, where leg 3 is placed.
+        raise ConfigError(f"workspace centre {g.workspace.center!r} differs from the machine's "
+                          f"centre C = {g.center!r}; a machine file has one centre")
+    lines = ["# pkm machine file (metres, radians)"]
+    lines += [f"# {line}".rstrip() for line in comment.splitlines()]
+    lines += [
+        f"name: {yaml.safe_dump(g.name, default_style=None).splitlines()[0]}",
+        f"L: {_num(g.L)}                # parallelogram leg length, m",
+        f"L1: {_num(g.L1)}               # |B3 P|, m",
+        f"L2: {_num(g.L2)}               # |A3 B3|, m",
+        f"psi: {_num(g.psi)}     # direction of the rotation axis j from e1, rad",
+        f"center: [{_num(g.center[0])}, {_num(g.center[1])}]   # centre C of the useful workspace square, m",
+    ]
+    if g.workspace is None:
+        lines.append("workspace: null")
+    else:
+        lines.append(f"workspace: {{side: {_num(g.workspace.side)}, angle: {_num(g.workspace.angle)}}}"
+                     "   # square side (m), direction of one side from e1 (rad)")
+    lines.append(f"beta_range: [{_num(g.beta_range[0])}, {_num(g.beta_range[1])}]   # rad")
+    lines.append(f"thresholds: {{lambda_min: {_num(t.lambda_min)}, lambda_max: {_num(t.lambda_max)}, "
+                 f"leg3_min: {_num(t.leg3_min)}, singular_tolerance: {_num(t.singular_tolerance)}}}")
+    if g.joint_limits is None:
+        lines.append("joint_limits: null")
+    else:
+        lines.append("joint_limits:   # travel m, velocity m/s, acceleration m/s^2, effort N")
+        for joint, axis in zip(_JOINTS, g.joint_limits.axes, strict=True):
+            lines.append(f"  {joint}: {{lower: {_num(axis.lower)}, upper: {_num(axis.upper)}, "
+                         f"velocity: {_num(axis.velocity)}, acceleration: {_num(axis.acceleration)}, "
+                         f"effort: {_num(axis.effort)}}}")
+    return "\n".join(lines) + "\n"
+
+
+def machine_parameters(geometry: Geometry) -> dict[str, Any]:
+    """The parameters of a machine as plain JSON data: L, L1, L2, psi (rad), center [cx, cy] (m)."""
+    return {"name": geometry.name, "L": geometry.L, "L1": geometry.L1, "L2": geometry.L2,
+            "psi": geometry.psi, "center": [geometry.center[0], geometry.center[1]]}
+
+
+__all__ = ["default_machine_path", "dump_machine", "load_machine", "machine_parameters", "parse_machine"]

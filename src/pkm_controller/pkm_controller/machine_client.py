@@ -1,0 +1,251 @@
+"""A client of the running machine over DDS: send setpoints and trajectories, follow the state.
+
+Used by `./pkm move/run/watch/demo` and by the integration tests. It owns its own rclpy Context
+and spins it in a background thread, so that it can be created and closed several times in one
+process and never interferes with another node of the process.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from pkm_controller import conversions, topics
+
+Pose = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class MoveResult:
+    """Outcome of one command: outcome is "arrived", "refused", "halted", "fault" or "timeout"."""
+
+    outcome: str
+    status: int
+    reason: str
+    state: Any  # the ControllerState that decided it (None on timeout without any state)
+    elapsed_s: float
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome == "arrived"
+
+
+class MachineClient:
+    """Talks to pkm_controller, pkm_watchdog and pkm_plant; every callback stores the newest
+    message (and a bounded history) under a lock."""
+
+    def __init__(self, name: str = "pkm_client", history: int = 20000) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseStamped
+        from pkm_interfaces.msg import ControllerState, SingularityMargins, ToolSetpoint, ToolTrajectory
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+        from trajectory_msgs.msg import JointTrajectory
+
+        self._rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self._lock = threading.Lock()
+        self.latest: dict[str, Any] = {}
+        self.history: dict[str, collections.deque[tuple[float, Any]]] = {
+            key: collections.deque(maxlen=history)
+            for key in ("state", "commanded", "measured", "joints", "command", "pose")}
+        self.diagnostics: dict[str, Any] = {}
+        self._listeners: list[Callable[[str, Any], None]] = []
+        stream = conversions.qos_profile(topics.STREAM_QOS)
+        command = conversions.qos_profile(topics.COMMAND_QOS)
+        self.setpoint_pub = self.node.create_publisher(ToolSetpoint, topics.TOOL_SETPOINT.name, command)
+        self.trajectory_pub = self.node.create_publisher(ToolTrajectory, topics.TOOL_TRAJECTORY.name, command)
+        for key, msg_type, topic in (
+                ("state", ControllerState, topics.CONTROLLER_STATE.name),
+                ("commanded", SingularityMargins, topics.MARGINS_COMMANDED.name),
+                ("measured", SingularityMargins, topics.MARGINS_MEASURED.name),
+                ("joints", JointState, topics.JOINT_STATES.name),
+                ("command", JointTrajectory, topics.JOINT_COMMANDS.name),
+                ("pose", PoseStamped, topics.TOOL_POSE.name)):
+            self.node.create_subscription(msg_type, topic, self._store(key), stream)
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
+                                      conversions.qos_profile(topics.DIAGNOSTICS.qos))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while self.context.ok():
+                self.executor.spin_once(timeout_sec=0.05)
+        except Exception:  # shutdown races end the thread; close() is the normal path
+            pass
+
+    def _store(self, key: str) -> Callable[[Any], None]:
+        def callback(msg: Any) -> None:
+            now = time.monotonic()
+            with self._lock:
+                self.latest[key] = msg
+                self.history[key].append((now, msg))
+            for listener in self._listeners:
+                listener(key, msg)
+        return callback
+
+    def _on_diagnostics(self, msg: Any) -> None:
+        with self._lock:
+            for status in msg.status:
+                self.diagnostics[status.name] = status
+
+    def add_listener(self, listener: Callable[[str, Any], None]) -> None:
+        """Call listener(key, msg) on every stored message (from the spin thread)."""
+        self._listeners.append(listener)
+
+    def close(self) -> None:
+        self._rclpy.try_shutdown(context=self.context)
+        self._thread.join(2.0)
+        try:
+            self.node.destroy_node()
+        except Exception:  # already gone with the context
+            pass
+
+    def __enter__(self) -> MachineClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- queries -----------------------------------------------------------------------------
+
+    def get(self, key: str) -> Any:
+        with self._lock:
+            return self.latest.get(key)
+
+    def since(self, key: str, t0: float) -> list[Any]:
+        """Messages of `key` received at or after monotonic time t0."""
+        with self._lock:
+            return [m for t, m in self.history[key] if t >= t0]
+
+    def diagnostic(self, name: str) -> Any:
+        with self._lock:
+            return self.diagnostics.get(name)
+
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float, interval_s: float = 0.02) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(interval_s)
+        return bool(predicate())
+
+    def wait_ready(self, timeout_s: float = 15.0, keys: Sequence[str] = ("state", "joints")) -> bool:
+        """True once a message of every key has arrived and the publishers are matched."""
+        return self.wait_for(lambda: all(self.get(k) is not None for k in keys)
+                             and self.setpoint_pub.get_subscription_count() > 0, timeout_s)
+
+    def now(self) -> Any:
+        return self.node.get_clock().now().to_msg()
+
+    # --- commands ----------------------------------------------------------------------------
+
+    def send_setpoint(self, x: float, y: float, beta: float, *, feed: float = 0.0,
+                      frame_id: str = topics.BASE_FRAME, stamp: Any = None) -> Any:
+        """Publish one ToolSetpoint (m, m, rad, m/s); returns the stamp it carries."""
+        stamp = self.now() if stamp is None else stamp
+        self.setpoint_pub.publish(conversions.make_setpoint(x, y, beta, feed=feed, stamp=stamp,
+                                                            frame_id=frame_id))
+        return stamp
+
+    def send_trajectory(self, waypoints: Sequence[tuple[float, float, float, float, float]], *,
+                        frame_id: str = topics.BASE_FRAME) -> Any:
+        """Publish one ToolTrajectory of (t s, x m, y m, beta rad, feed m/s); returns its stamp."""
+        stamp = self.now()
+        self.trajectory_pub.publish(conversions.make_trajectory(waypoints, stamp=stamp, frame_id=frame_id))
+        return stamp
+
+    def wait_result(self, stamp: Any, timeout_s: float, halt_grace_s: float = 1.5) -> MoveResult:
+        """Follow ControllerState until the command with `stamp` arrives, is refused, faults, or
+        stays halted by the watchdog for halt_grace_s (s)."""
+        C = _controller_state_type()
+        t0 = time.monotonic()
+        halted_since: float | None = None
+        state = None
+        while time.monotonic() - t0 < timeout_s:
+            state = self.get("state")
+            if state is not None and conversions.same_stamp(state.last_command_stamp, stamp):
+                elapsed = time.monotonic() - t0
+                if state.status == C.STATUS_FAULT:
+                    return MoveResult("fault", state.status, state.reason, state, elapsed)
+                if 1 <= state.status <= 8:
+                    return MoveResult("refused", state.status, state.reason, state, elapsed)
+                if state.status == C.STATUS_HALTED_BY_WATCHDOG:
+                    halted_since = halted_since or time.monotonic()
+                    if time.monotonic() - halted_since > halt_grace_s:
+                        return MoveResult("halted", state.status, state.reason, state, elapsed)
+                else:
+                    halted_since = None
+                    if state.arrived:
+                        return MoveResult("arrived", state.status, state.reason, state, elapsed)
+            time.sleep(0.005)
+        return MoveResult("timeout", -1 if state is None else state.status,
+                          "no answer from the controller" if state is None else state.reason,
+                          state, time.monotonic() - t0)
+
+    def move(self, x: float, y: float, beta: float, *, feed: float = 0.0, timeout_s: float = 30.0) -> MoveResult:
+        """Send one setpoint and wait for its outcome."""
+        return self.wait_result(self.send_setpoint(x, y, beta, feed=feed), timeout_s)
+
+    # --- services and parameters -------------------------------------------------------------
+
+    def call(self, service: str, srv_type: Any, request: Any, timeout_s: float = 5.0) -> Any:
+        """Call a service; None when it is not available or does not answer in time."""
+        client = self.node.create_client(srv_type, service)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout_s):
+                return None
+            future = client.call_async(request)
+            deadline = time.monotonic() + timeout_s
+            while not future.done() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            return future.result() if future.done() else None
+        finally:
+            self.node.destroy_client(client)
+
+    def set_parameters(self, node_name: str, values: dict[str, Any], timeout_s: float = 5.0) -> list[Any] | None:
+        """Set parameters of a remote node (rcl_interfaces/srv/SetParameters); the results or None."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        request = SetParameters.Request()
+        request.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        response = self.call(f"/{node_name}/set_parameters", SetParameters, request, timeout_s)
+        return None if response is None else list(response.results)
+
+    def enable(self, enable: bool = True) -> Any:
+        from pkm_interfaces.srv import SetEnabled
+        return self.call(topics.CONTROLLER_ENABLE[0], SetEnabled, SetEnabled.Request(enable=enable))
+
+    def halt(self) -> Any:
+        from pkm_interfaces.srv import Halt
+        return self.call(topics.CONTROLLER_HALT[0], Halt, Halt.Request())
+
+    def reset_faults(self) -> tuple[Any, Any]:
+        """Reset the plant first (its latch), then the controller; both responses."""
+        from pkm_interfaces.srv import ResetFaults
+        plant = self.call(topics.PLANT_RESET_FAULTS[0], ResetFaults, ResetFaults.Request())
+        controller = self.call(topics.CONTROLLER_RESET_FAULTS[0], ResetFaults, ResetFaults.Request())
+        return plant, controller
+
+
+def _controller_state_type() -> Any:
+    from pkm_interfaces.msg import ControllerState
+    return ControllerState
+
+
+def tool_error(state: Any) -> float:
+    """Euclidean (x, y) tool error of a ControllerState, m (NaN when unknown)."""
+    ex, ey = float(state.error_tool[0]), float(state.error_tool[1])
+    return math.hypot(ex, ey)

@@ -1,0 +1,70 @@
+"""What every pkm node shares: the Jazzy main() pattern, parameter helpers, a look-ahead pose.
+
+Kept out of the node classes so that each node file holds one node and nothing else.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+Pose = tuple[float, float, float]
+
+
+def run_node(factory: Callable[[], Any], args: Sequence[str] | None = None) -> None:
+    """rclpy.init, spin one node, shut down cleanly on Ctrl-C, SIGTERM or external shutdown
+    (the demo_nodes_py pattern of Jazzy)."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    # rclpy's default signal handlers (SignalHandlerOptions.ALL) turn SIGINT and SIGTERM into a
+    # context shutdown, which ends the spin with ExternalShutdownException.
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def declare(node: Any, name: str, default: Any, description: str) -> Any:
+    """Declare a parameter with a description; return its value (from YAML or -p overrides)."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    node.declare_parameter(name, default, ParameterDescriptor(description=description))
+    return node.get_parameter(name).value
+
+
+def load_geometry(machine_file: str) -> Any:
+    """The machine's Geometry from a machine file ("" = the default file)."""
+    from pkm_controller.machine import load_machine
+
+    return load_machine(machine_file or None)
+
+
+def lookahead_pose(reference: Pose, velocity: Pose, goal: Pose | None, horizon_s: float,
+                   min_step: float = 1e-3) -> Pose:
+    """The pose the reference moves to next, to tell approaching from leaving a singularity:
+    reference + velocity * horizon when moving, else a small step (min_step, m or rad) toward
+    the goal, else the reference itself."""
+    speed = math.sqrt(sum(v * v for v in velocity))
+    if speed * horizon_s > 1e-9:
+        return (reference[0] + velocity[0] * horizon_s, reference[1] + velocity[1] * horizon_s,
+                reference[2] + velocity[2] * horizon_s)
+    if goal is None:
+        return reference
+    delta = [g - r for g, r in zip(goal, reference, strict=True)]
+    distance = math.sqrt(sum(d * d for d in delta))
+    if distance < 1e-9:
+        return reference
+    step = min(min_step, distance) / distance
+    return (reference[0] + delta[0] * step, reference[1] + delta[1] * step, reference[2] + delta[2] * step)

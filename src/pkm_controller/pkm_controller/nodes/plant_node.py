@@ -1,0 +1,207 @@
+"""Simulated plant node (pkm_plant): three prismatic servo axes plus the mechanism.
+
+A timer at plant_rate_hz (default 1 kHz) steps plant_model.PlantModel with the newest
+JointTrajectory point from the controller and publishes /joint_states (rho1..rho3: position m,
+velocity m/s, effort N = actuator forces balancing the tool load through the Jacobian transpose)
+and /pkm/tool_pose (geometry_msgs/PoseStamped in pkm_base: position (x, y, 0), orientation the
+rotation by beta about j = (cos psi, sin psi, 0)) from direct kinematics of the measured joints.
+
+Faults: a following error beyond its bound latches a fault naming the axis; the plant then stops
+all axes in a controlled way and holds, and reports ERROR on /diagnostics ("pkm_plant: axes",
+published at once on a new fault) until /pkm_plant/reset_faults clears it. Commands older than
+command_timeout_s bring the axes to a controlled stop. Fault injection by parameters, settable at
+run time: lost_feedback (joint_states carry NaN positions), stuck_axis (-1 none, 0..2), noise_std (m).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+
+from pkm_controller import conversions, diagnostics, topics
+from pkm_controller.nodes._runner import declare, load_geometry, run_node
+
+_FAULT_PARAMETERS = ("lost_feedback", "stuck_axis", "noise_std")
+
+
+class PlantNode(Node):
+    """The simulated machine. Units: m, m/s, N, s."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(topics.PLANT_NODE, **kwargs)
+        from geometry_msgs.msg import PoseStamped
+        from pkm_interfaces.srv import ResetFaults
+        from sensor_msgs.msg import JointState
+        from trajectory_msgs.msg import JointTrajectory
+
+        from pkm_controller import kinematics, plant_model
+
+        self._plant_model = plant_model
+        machine_file = declare(self, "machine_file", "", "machine YAML file; empty = the default")
+        rate = declare(self, "plant_rate_hz", 1000.0, "servo and publish rate, Hz")
+        command_timeout = declare(self, "command_timeout_s", 0.1,
+                                  "commands older than this bring the axes to a controlled stop, s")
+        following_limit = declare(self, "following_error_limit", 0.005,
+                                  "following error that faults an axis, m")
+        gain = declare(self, "position_gain", 200.0, "position loop gain, 1/s")
+        lag = declare(self, "drive_lag_s", 0.005, "first-order lag of the velocity loop, s")
+        resolution = declare(self, "encoder_resolution", 1e-6, "encoder resolution, m")
+        load = declare(self, "tool_load", [0.0, 0.0, 0.0],
+                       "tool load: fx N, fy N, torque about j N m")
+        lost = declare(self, "lost_feedback", False, "fault injection: publish NaN positions")
+        stuck = declare(self, "stuck_axis", -1, "fault injection: index of a stuck axis, -1 none")
+        noise = declare(self, "noise_std", 0.0, "fault injection: position noise, m")
+        seed = declare(self, "seed", 0, "seed of the noise")
+        if not (math.isfinite(rate) and 10.0 <= rate <= 10000.0):
+            from pkm_controller.errors import ConfigError
+            raise ConfigError(f"plant_rate_hz = {rate!r}: must be within [10, 10000] Hz")
+        self.period_s = 1.0 / rate
+        self.geometry = load_geometry(machine_file)
+        self.psi = float(self.geometry.psi)
+        self.faults = plant_model.FaultInjection(lost_feedback=bool(lost), stuck_axis=int(stuck),
+                                                 noise_std=float(noise), seed=int(seed))
+        headroom = declare(self, "drive_headroom", 1.5,
+                           "drive velocity and acceleration capability / the machine's joint limits (>= 1): "
+                           "the controller plans up to the joint limits, the drive needs room to correct")
+        base = plant_model.PlantConfig.from_geometry(self.geometry)
+        axes = tuple(dataclasses.replace(axis, position_gain=gain, drive_lag_s=lag,
+                                         max_velocity=axis.max_velocity * headroom,
+                                         max_acceleration=axis.max_acceleration * headroom,
+                                         encoder_resolution=resolution,
+                                         following_error_limit=following_limit)
+                     for axis in base.axes)
+        self.config = dataclasses.replace(base, axes=axes, period_s=self.period_s,
+                                          command_timeout_s=command_timeout,
+                                          tool_load=tuple(float(v) for v in load), faults=self.faults)
+        centre = self.geometry.workspace.center
+        ik = kinematics.inverse_kinematics(self.geometry, centre[0], centre[1], 0.0)
+        if ik.status != kinematics.Status.OK or ik.joints is None:
+            from pkm_controller.errors import ConfigError
+            raise ConfigError(f"the workspace centre is not reachable: {ik.reason}")
+        self.model = plant_model.PlantModel(self.config, self.geometry, tuple(ik.joints))
+        self.t0 = time.monotonic()
+        self.state: Any = None
+        self.command_t = -math.inf
+        self.commands = 0
+        self.known_faults: tuple[Any, ...] = ()
+        self.rate_check = diagnostics.FrequencyStatus(rate, rate)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        stream = conversions.qos_profile(topics.STREAM_QOS)  # lossless at the plant rate
+        self.joint_pub = self.create_publisher(JointState, topics.JOINT_STATES.name, stream)
+        self.pose_pub = self.create_publisher(PoseStamped, topics.TOOL_POSE.name, stream)
+        # Only the newest command matters (the model extrapolates it by its velocity).
+        latest = conversions.qos_profile(conversions.CONTROL_INPUT_QOS)
+        self.create_subscription(JointTrajectory, topics.JOINT_COMMANDS.name, self._on_command, latest)
+        self.create_service(ResetFaults, topics.PLANT_RESET_FAULTS[0], self._on_reset)
+        self.updater = diagnostics.Updater(self, hardware_id=f"pkm/{self.geometry.name}/axes")
+        self.updater.add("axes", self._diag_axes)
+        self.updater.add("servo loop", self._diag_loop)
+        self.create_timer(self.period_s, self._tick)
+        self.get_logger().info(f"plant rate {rate:g} Hz, start joints {tuple(round(v, 5) for v in ik.joints)}")
+
+    def _now(self) -> float:
+        return time.monotonic() - self.t0
+
+    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        changes: dict[str, Any] = {}
+        for p in params:
+            if p.name not in _FAULT_PARAMETERS:
+                return SetParametersResult(successful=False,
+                                           reason=f"{p.name} is read-only while running (restart the node)")
+            if p.name == "stuck_axis" and not (isinstance(p.value, int) and -1 <= p.value <= 2):
+                return SetParametersResult(successful=False, reason="stuck_axis must be -1, 0, 1 or 2")
+            if p.name == "noise_std" and not (isinstance(p.value, float | int) and 0 <= p.value < 0.01):
+                return SetParametersResult(successful=False, reason="noise_std must be in [0, 0.01) m")
+            if p.name == "lost_feedback" and not isinstance(p.value, bool):
+                return SetParametersResult(successful=False, reason="lost_feedback must be a bool")
+            changes[p.name] = p.value
+        self.faults = dataclasses.replace(self.faults, **changes)
+        self._apply_faults()
+        self.get_logger().warning(f"fault injection now {self.faults}")
+        return SetParametersResult(successful=True)
+
+    def _apply_faults(self) -> None:
+        setter = getattr(self.model, "set_faults", None)
+        if setter is not None:
+            setter(self.faults)
+        else:
+            self.model.config = dataclasses.replace(self.model.config, faults=self.faults)
+
+    def _on_command(self, msg: Any) -> None:
+        point = conversions.command_point(msg)
+        if point is None:
+            self.get_logger().warning("unusable joint command ignored (missing joints or non-finite)",
+                                      throttle_duration_sec=1.0)
+            return
+        self.command_t = self._now()
+        self.commands += 1
+        self.model.command(point[0], point[1], self.command_t)
+
+    def _on_reset(self, request: Any, response: Any) -> Any:
+        ok, message = self.model.reset_faults()
+        response.success, response.message = bool(ok), message
+        self.known_faults = ()
+        self.updater.force_update()
+        return response
+
+    def _tick(self) -> None:
+        self.rate_check.tick()
+        state = self.model.step(self._now())
+        self.state = state
+        if tuple(state.faults) != self.known_faults:
+            new = [f for f in state.faults if f not in self.known_faults]
+            self.known_faults = tuple(state.faults)
+            for _axis, reason in new:
+                self.get_logger().error(f"fault: {reason}")
+            if new:
+                self.updater.force_update()  # the controller learns of the fault now, not in 1 s
+        stamp = self.get_clock().now().to_msg()
+        if state.feedback_valid:
+            positions = state.positions
+        else:
+            positions = (math.nan, math.nan, math.nan)  # lost feedback: what a broken encoder gives
+        self.joint_pub.publish(conversions.joint_state(stamp, positions, state.velocities, state.efforts))
+        if state.feedback_valid and state.pose is not None and all(math.isfinite(v) for v in state.pose):
+            self.pose_pub.publish(conversions.pose_stamped(tuple(state.pose), self.psi, stamp))
+
+    def _diag_axes(self, status: diagnostics.StatusBuilder) -> None:
+        state = self.state
+        if state is None:
+            status.summary(diagnostics.STALE, "not started")
+            return
+        status.summary(diagnostics.OK, "axes ok")
+        if state.faults:
+            status.summary(diagnostics.ERROR, "; ".join(reason for _, reason in state.faults))
+        elif not state.feedback_valid:
+            status.summary(diagnostics.ERROR, "feedback lost (fault injection)")
+        elif state.stopping:
+            status.summary(diagnostics.WARN, "commands stale: controlled stop")
+        age = self._now() - self.command_t
+        status.add("command age [s]", round(age, 4) if math.isfinite(age) else "never")
+        for name, pos, vel, err, eff in zip(topics.JOINT_NAMES, state.positions, state.velocities,
+                                             state.following_errors, state.efforts, strict=True):
+            status.add(f"{name} position [m]", float(pos))
+            status.add(f"{name} velocity [m/s]", float(vel))
+            status.add(f"{name} following error [m]", float(err))
+            status.add(f"{name} effort [N]", float(eff))
+        status.add("stuck axis [-]", self.faults.stuck_axis)
+        status.add("noise std [m]", self.faults.noise_std)
+        status.add("lost feedback", self.faults.lost_feedback)
+
+    def _diag_loop(self, status: diagnostics.StatusBuilder) -> None:
+        self.rate_check.run(status)
+        status.add("commands received [-]", self.commands)
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node(PlantNode, args)
+
+
+if __name__ == "__main__":
+    main()

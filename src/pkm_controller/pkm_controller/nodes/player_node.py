@@ -1,0 +1,249 @@
+"""pkm_player: republishes a recorded bag with its timing and QoS (like `ros2 bag play`).
+
+Raw CDR is published as recorded (no deserialisation), each topic with the QoS its publishers
+offered when it was recorded (rosbag2's rule: the recorded profile if all publishers agreed,
+reliable/volatile otherwise; history keep_last with a deep queue). Timing: a message recorded at
+log time t is published at start + (t - t_first - start_offset) / rate.
+
+Restamping: the controller refuses a setpoint whose header.stamp is older than its command
+timeout, so replaying the setpoints of an old run would be refused as stale. With
+`restamp:=auto` (default) the header.stamp of pkm_interfaces ToolSetpoint and ToolTrajectory
+messages is rewritten to the time of publication (a trajectory's waypoints are relative to it, so
+the whole trajectory moves with it); `restamp:=all` does it for every type that begins with a
+std_msgs/Header, `restamp:=none` republishes the bytes untouched as `ros2 bag play` does. The
+stamp is patched in the CDR bytes (bytes 4-11 after the encapsulation header), not deserialised.
+
+Parameters: bag, rate (1.0), start_offset_s (0), loop (false), topics ([] = all), remap
+(["OLD:=NEW", ...]), restamp ("auto"), delay_s (1.0 s for discovery before the first message).
+"""
+
+from __future__ import annotations
+
+import struct
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from pkm_controller import errors, topics
+from pkm_controller.bag import qos as bag_qos
+from pkm_controller.bag import schemas
+from pkm_controller.bag.reader import RawMessage, read_bag
+
+RESTAMP_AUTO_TYPES = frozenset({"pkm_interfaces/msg/ToolSetpoint", "pkm_interfaces/msg/ToolTrajectory"})
+RESTAMP_MODES = ("auto", "all", "none")
+REPLAY_DEPTH = 1000
+_CDR_LE = b"\x00\x01"
+_CDR_BE = b"\x00\x00"
+
+
+def parse_remaps(entries: list[str]) -> dict[str, str]:
+    """{"/old": "/new"} of ["/old:=/new", ...]; InputError on a malformed entry."""
+    remaps: dict[str, str] = {}
+    for entry in entries:
+        if not entry:
+            continue
+        old, sep, new = entry.partition(":=")
+        if not sep or not old or not new:
+            raise errors.InputError(f"remap {entry!r}: expected OLD:=NEW")
+        remaps["/" + old.lstrip("/")] = "/" + new.lstrip("/")
+    return remaps
+
+
+def starts_with_header(definition: str) -> bool:
+    """True when the root type's first field is a std_msgs/Header."""
+    root = schemas.split_definition(definition)[0][1]
+    for line in root.split("\n"):
+        text = line.split("#", 1)[0].strip()
+        if not text or "=" in text:  # blank, comment or constant
+            continue
+        return text.split()[0] in ("std_msgs/Header", "Header")
+    return False
+
+
+def restamp(data: bytes, now_ns: int) -> bytes:
+    """CDR bytes with the leading header.stamp set to now_ns (unchanged if not plain CDR)."""
+    encapsulation = data[:2]
+    if encapsulation == _CDR_LE:
+        layout = "<iI"
+    elif encapsulation == _CDR_BE:
+        layout = ">iI"
+    else:
+        return data
+    sec, nanosec = divmod(now_ns, 1_000_000_000)
+    return data[:4] + struct.pack(layout, sec, nanosec) + data[12:]
+
+
+@dataclass(frozen=True)
+class PlayPlan:
+    """Which messages go out when, on which topic."""
+
+    messages: list[RawMessage]
+    first_ns: int
+    out_topic: dict[str, str]
+    restamped: frozenset[str]
+
+
+def make_plan(bag: Path, selected: list[str], remaps: dict[str, str], start_offset_s: float,
+              restamp_mode: str) -> PlayPlan:
+    """Read the bag and decide what to play. Raises BagError/InputError on bad input."""
+    wanted = {"/" + t.lstrip("/") for t in selected if t} or None
+    messages, report = read_bag(bag, wanted)
+    if wanted:
+        missing = wanted - {c.topic for c in report.channels.values()}
+        if missing:
+            raise errors.InputError(f"topics not in {bag}: {', '.join(sorted(missing))}")
+    if not messages:
+        raise errors.BagError(f"{bag} holds no message to play" + (f" on {sorted(wanted)}" if wanted else ""))
+    first = messages[0].log_time
+    start_ns = first + int(start_offset_s * 1e9)
+    messages = [m for m in messages if m.log_time >= start_ns]
+    channels = {m.channel.topic: m.channel for m in messages}
+    restamped = frozenset(
+        topic for topic, channel in channels.items()
+        if restamp_mode != "none" and starts_with_header(channel.definition)
+        and (restamp_mode == "all" or channel.type_name in RESTAMP_AUTO_TYPES))
+    return PlayPlan(messages, start_ns, {t: remaps.get(t, t) for t in channels}, restamped)
+
+
+def _qos(data: bag_qos.QosProfileData) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=data.depth,
+        reliability=(ReliabilityPolicy.BEST_EFFORT if data.reliability == "best_effort"
+                     else ReliabilityPolicy.RELIABLE),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if data.durability == "transient_local"
+                    else DurabilityPolicy.VOLATILE),
+    )
+
+
+class PlayerNode(Node):
+    """Plays one bag; `play()` returns the number of messages published."""
+
+    def __init__(self, name: str = "pkm_player") -> None:
+        super().__init__(name)
+        string_array = ParameterType.PARAMETER_STRING_ARRAY
+        self._declare("bag", "", "the MCAP bag to play")
+        self._declare("rate", 1.0, "playback rate factor (2.0 = twice as fast)")
+        self._declare("start_offset_s", 0.0, "skip this many seconds from the bag's first message (s)")
+        self._declare("loop", False, "play the bag again and again until stopped")
+        self._declare("topics", [""], "topics to play; empty = all", kind=string_array)
+        self._declare("remap", [""], "topic remaps OLD:=NEW", kind=string_array)
+        self._declare("restamp", "auto", "rewrite header.stamp to now: auto (pkm setpoints and "
+                      "trajectories), all (every Header type), none")
+        self._declare("delay_s", 1.0, "wait before the first message, for discovery (s)")
+        self.add_on_set_parameters_callback(self._validate)
+        problem = self._check({n: self.get_parameter(n).value for n in ("bag", "rate", "start_offset_s",
+                                                                        "restamp", "delay_s", "remap")})
+        if problem:
+            raise errors.ConfigError(problem)
+        value = self.get_parameter
+        self.rate = float(value("rate").value)
+        self.loop = bool(value("loop").value)
+        self.delay_s = float(value("delay_s").value)
+        self.plan = make_plan(Path(value("bag").value), list(value("topics").value),
+                              parse_remaps(list(value("remap").value)),
+                              float(value("start_offset_s").value), str(value("restamp").value))
+        recorded = {m.channel.topic: m.channel for m in self.plan.messages}
+        depth_of = {spec.name: spec.qos.depth for spec in topics.MACHINE_TOPICS}
+        self._publishers_by_topic: dict[str, Any] = {}
+        for topic, channel in recorded.items():
+            try:
+                offered = bag_qos.parse_profiles(channel.metadata.get("offered_qos_profiles", ""))
+            except errors.BagError:
+                offered = []
+            qos = bag_qos.offer_for_replay(offered, max(depth_of.get(topic, 0), REPLAY_DEPTH))
+            out = self.plan.out_topic[topic]
+            self._publishers_by_topic[topic] = self.create_publisher(
+                schemas.message_class(channel.type_name), out, _qos(qos))
+            self.get_logger().info(
+                f"playing {topic} -> {out} [{channel.type_name}] {qos.reliability}/{qos.durability}"
+                + (" (restamped)" if topic in self.plan.restamped else ""))
+
+    def _declare(self, name: str, default: Any, description: str, kind: int | None = None) -> None:
+        descriptor = ParameterDescriptor(description=description, read_only=True)
+        if kind is not None:
+            descriptor.type = kind
+        self.declare_parameter(name, default, descriptor)
+
+    @staticmethod
+    def _check(values: dict[str, Any]) -> str:
+        if "bag" in values and not str(values["bag"]):
+            return "bag: a bag file is needed"
+        if "rate" in values and not float(values["rate"]) > 0:
+            return f"rate must be > 0, got {values['rate']}"
+        if "start_offset_s" in values and float(values["start_offset_s"]) < 0:
+            return f"start_offset_s must be >= 0 s, got {values['start_offset_s']}"
+        if "delay_s" in values and float(values["delay_s"]) < 0:
+            return f"delay_s must be >= 0 s, got {values['delay_s']}"
+        if "restamp" in values and values["restamp"] not in RESTAMP_MODES:
+            return f"restamp must be one of {', '.join(RESTAMP_MODES)}, got {values['restamp']!r}"
+        return ""
+
+    def _validate(self, parameters: list[Any]) -> SetParametersResult:
+        problem = self._check({p.name: p.value for p in parameters})
+        return SetParametersResult(successful=not problem, reason=problem)
+
+    def play(self, keep_going: Any) -> int:
+        """Publish the plan (again and again with loop) while keep_going(); returns the count."""
+        import rclpy
+
+        published = 0
+        if self.delay_s > 0:
+            time.sleep(self.delay_s)
+        while keep_going():
+            start = time.monotonic()
+            for message in self.plan.messages:
+                due = start + (message.log_time - self.plan.first_ns) * 1e-9 / self.rate
+                while True:
+                    wait = due - time.monotonic()
+                    if wait <= 0 or not keep_going():
+                        break
+                    time.sleep(min(wait, 0.05))
+                if not keep_going() or not rclpy.ok():
+                    return published
+                topic = message.channel.topic
+                data = message.data
+                if topic in self.plan.restamped:
+                    data = restamp(data, time.time_ns())
+                self._publishers_by_topic[topic].publish(data)
+                published += 1
+            if not self.loop:
+                break
+        return published
+
+
+def main(args: list[str] | None = None, *, raise_errors: bool = False) -> int:
+    """Play the bag named by the `bag` parameter; 0 when done. With raise_errors (the CLI),
+    PkmError propagates instead of exit code 2."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)
+    node: PlayerNode | None = None
+    code = 0
+    try:
+        node = PlayerNode()
+        count = node.play(rclpy.ok)
+        time.sleep(0.3)  # let reliable samples reach late acknowledgers before the writers go
+        print(f"replayed {count} messages from {node.get_parameter('bag').value}", flush=True)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except errors.PkmError as error:
+        if raise_errors:
+            raise
+        print(f"pkm_player: error: {error}", file=sys.stderr, flush=True)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,296 @@
+"""pkm_recorder: records topics as raw CDR into a rosbag2-compatible MCAP bag.
+
+Subscribes with `raw=True` (no deserialisation on the hot path) and with a QoS compatible with
+every publisher found (rosbag2's adaptation: reliable only if all publishers are, transient local
+only if all are), records the publishers' offered QoS in the channel's `offered_qos_profiles`,
+polls the graph every 0.5 s for topics that appear later, and flushes + fsyncs the bag every
+`flush_period_s` from a background thread. SIGINT and SIGTERM finalise an indexed file.
+
+Hot path: rclpy's executor costs tens of microseconds per callback, too much for the ~6 kHz of
+the machine's streams on a shared 2-core machine (it fell behind and lost messages here). So the
+recording subscriptions sit in a callback group that the executor never executes, and a drain
+thread takes their raw CDR samples directly (`take_message`) in a tight loop, a few microseconds
+each; the executor only runs the graph poll and the parameter services.
+
+Parameters: output_path (""), run_name ("run"), topics ([] = topics.MACHINE_TOPICS, ["*"] = every
+topic), flush_period_s (0.2 s), chunk_size (262144 bytes).
+Prints `recording to <path>` on stdout once the bag is open (the launcher of `./pkm up` reads it).
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.callback_groups import CallbackGroup
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from pkm_controller import errors, topics
+from pkm_controller.bag import qos as bag_qos
+from pkm_controller.bag import schemas
+from pkm_controller.bag.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagWriter
+
+GRAPH_POLL_PERIOD_S = 0.5
+DRAIN_IDLE_SLEEP_S = 0.001
+"""Sleep of the drain thread when every queue was empty (s): bounds latency, costs ~1 % CPU."""
+SUBSCRIPTION_DEPTH = 1000
+"""Reader queue depth (messages): ~1 s at the control rate, so that a descheduled executor loses
+nothing (a depth of 10 lost up to 2 % of a 1 kHz stream here)."""
+# Topics never recorded with "*": the parameter service plumbing of every node.
+_SKIPPED_WITH_ALL = ("/parameter_events",)
+
+
+def repository_root() -> Path:
+    """The repository root: $PKM_ROOT, else four levels above this file's package."""
+    env = os.environ.get("PKM_ROOT")
+    return Path(env) if env else Path(__file__).resolve().parents[4]
+
+
+def default_bag_path(run_name: str, now: datetime.datetime | None = None) -> Path:
+    """bags/<UTC time>_<run name>.mcap under the repository root (e.g. 20261214T221500Z_demo.mcap)."""
+    stamp = (now or datetime.datetime.now(datetime.UTC)).strftime("%Y%m%dT%H%M%SZ")
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in run_name) or "run"
+    return repository_root() / "bags" / f"{stamp}_{safe}.mcap"
+
+
+def _qos_profile(data: bag_qos.QosProfileData) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=data.depth,
+        reliability=(ReliabilityPolicy.RELIABLE if data.reliability == "reliable"
+                     else ReliabilityPolicy.BEST_EFFORT),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if data.durability == "transient_local"
+                    else DurabilityPolicy.VOLATILE),
+    )
+
+
+def _hash_text(type_hash: Any) -> str:
+    """RIHS01_<hex> of an rclpy TypeHash (version 1), or "" when it is unset."""
+    version = int(getattr(type_hash, "version", 0))
+    value = bytes(getattr(type_hash, "value", b""))
+    if version != 1 or not any(value):
+        return ""
+    return "RIHS01_" + value.hex()
+
+
+class _TakenByDrainThread(CallbackGroup):
+    """A callback group the executor never executes: the recorder's drain thread takes them."""
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        pass
+
+
+def _never_called(*_: Any) -> None:
+    """Callback of the drained subscriptions (the executor never runs it)."""
+
+
+class RecorderNode(Node):
+    """Records topics into one bag; `close()` finalises it."""
+
+    def __init__(self) -> None:
+        super().__init__(topics.RECORDER_NODE)
+        self._declare("output_path", "", "bag file; empty = bags/<UTC time>_<run_name>.mcap",
+                      read_only=True)
+        self._declare("run_name", "run", "run name used in the default bag file name", read_only=True)
+        self._declare("topics", [""], "topics to record; empty = the machine's topics, ['*'] = all",
+                      read_only=True, kind=ParameterType.PARAMETER_STRING_ARRAY)
+        self._declare("flush_period_s", DEFAULT_FLUSH_PERIOD_S,
+                      "period of flush + fsync (s): bounds what a crash loses", read_only=True)
+        self._declare("chunk_size", DEFAULT_CHUNK_SIZE, "uncompressed bytes per MCAP chunk at most",
+                      read_only=True)
+        self.add_on_set_parameters_callback(self._validate)
+        problem = self._validate_values({n: self.get_parameter(n).value for n in
+                                         ("flush_period_s", "chunk_size", "run_name", "topics")})
+        if problem:
+            raise errors.ConfigError(problem)
+        requested = [t for t in self.get_parameter("topics").value if t]
+        self._record_all = requested == ["*"]
+        self._wanted = ([] if self._record_all else
+                        [(t if t.startswith("/") else "/" + t) for t in requested]
+                        or [spec.name for spec in topics.MACHINE_TOPICS])
+        self._known_types = {spec.name: spec.type for spec in topics.MACHINE_TOPICS}
+        output = self.get_parameter("output_path").value
+        self.path = Path(output) if output else default_bag_path(self.get_parameter("run_name").value)
+        self.writer = BagWriter(self.path, chunk_size=int(self.get_parameter("chunk_size").value))
+        self.writer.start_periodic_flush(float(self.get_parameter("flush_period_s").value))
+        self._recording: dict[str, Any] = {}
+        self._drain_group = _TakenByDrainThread()
+        # (subscription, channel id) pairs; replaced, never mutated, so the drain thread can
+        # iterate its own reference while the graph poll adds topics.
+        self._drain_targets: tuple[tuple[Any, int], ...] = ()
+        self._stop_draining = threading.Event()
+        self._drain_thread = threading.Thread(target=self._drain_loop, name="bag-drain", daemon=True)
+        self._drain_thread.start()
+        self.get_logger().info(f"recording to {self.path}")
+        print(f"recording to {self.path}", flush=True)
+        self._poll_graph()
+        self._graph_timer = self.create_timer(GRAPH_POLL_PERIOD_S, self._poll_graph)
+
+    # --- parameters -----------------------------------------------------------------------
+
+    def _declare(self, name: str, default: Any, description: str, *, read_only: bool,
+                 kind: int | None = None) -> None:
+        descriptor = ParameterDescriptor(description=description, read_only=read_only)
+        if kind is not None:
+            descriptor.type = kind
+        self.declare_parameter(name, default, descriptor)
+
+    @staticmethod
+    def _validate_values(values: dict[str, Any]) -> str:
+        if "flush_period_s" in values and not 0.0 < float(values["flush_period_s"]) <= 10.0:
+            return f"flush_period_s must be in (0, 10] s, got {values['flush_period_s']}"
+        if "chunk_size" in values and int(values["chunk_size"]) < 1024:
+            return f"chunk_size must be >= 1024 bytes, got {values['chunk_size']}"
+        if "run_name" in values and not str(values["run_name"]).strip():
+            return "run_name must not be empty"
+        if "topics" in values:
+            names = [t for t in values["topics"] if t]
+            if "*" in names and names != ["*"]:
+                return "topics: '*' (all topics) cannot be combined with topic names"
+        return ""
+
+    def _validate(self, parameters: list[Any]) -> SetParametersResult:
+        problem = self._validate_values({p.name: p.value for p in parameters})
+        return SetParametersResult(successful=not problem, reason=problem)
+
+    # --- graph ----------------------------------------------------------------------------
+
+    def _candidates(self) -> list[str]:
+        if not self._record_all:
+            return [t for t in self._wanted if t not in self._recording]
+        return [name for name, _ in self.get_topic_names_and_types()
+                if name not in self._recording and name not in _SKIPPED_WITH_ALL]
+
+    def _poll_graph(self) -> None:
+        if self.writer.flush_error is not None:
+            self.get_logger().fatal(f"bag writing failed: {self.writer.flush_error}")
+            raise errors.BagError(str(self.writer.flush_error))
+        for topic in self._candidates():
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue
+            type_name = publishers[0].topic_type or self._known_types.get(topic, "")
+            try:
+                self._subscribe(topic, type_name, publishers)
+            except (errors.PkmError, AttributeError, ModuleNotFoundError, ValueError) as error:
+                self.get_logger().error(f"cannot record {topic} ({type_name}): {error}")
+                self._recording[topic] = None  # do not retry every poll
+
+    def _subscribe(self, topic: str, type_name: str, publishers: list[Any]) -> None:
+        same_type = [p for p in publishers if p.topic_type == type_name]
+        offered = [bag_qos.from_rclpy_profile(p.qos_profile) for p in same_type]
+        type_hash = next((h for h in (_hash_text(p.topic_type_hash) for p in same_type) if h), "")
+        type_hash = type_hash or schemas.type_hash(type_name)
+        definition = schemas.full_definition(type_name)
+        channel_id = self.writer.add_topic(topic, definition, offered, type_hash)
+        message_type = schemas.message_class(type_name)
+        request = bag_qos.request_for_offers(offered, SUBSCRIPTION_DEPTH)
+        subscription = self.create_subscription(
+            message_type, topic, _never_called, _qos_profile(request), raw=True,
+            callback_group=self._drain_group)
+        self._recording[topic] = subscription
+        self._drain_targets = (*self._drain_targets, (subscription, channel_id))
+        self.get_logger().info(
+            f"recording {topic} [{type_name}] from {len(same_type)} publisher(s), "
+            f"{request.reliability}/{request.durability}")
+
+    # --- hot path -------------------------------------------------------------------------
+
+    def _drain_once(self) -> int:
+        """Take every sample waiting in every recording subscription; returns how many."""
+        write = self.writer.write
+        taken = 0
+        for subscription, channel_id in self._drain_targets:
+            handle = subscription.handle
+            try:
+                with handle:
+                    while True:
+                        result = handle.take_message(subscription.msg_type, True)
+                        if result is None:
+                            break
+                        data, info = result
+                        received = info.get("received_timestamp") or time.time_ns()
+                        write(channel_id, data, received, info.get("source_timestamp") or received)
+                        taken += 1
+            except Exception as error:  # a destroyed handle at shutdown ends this subscription
+                if not self._stop_draining.is_set():
+                    self.get_logger().error(f"taking from {subscription.topic_name} failed: {error}")
+        return taken
+
+    def _drain_loop(self) -> None:
+        while not self._stop_draining.is_set():
+            if self._drain_once() == 0:
+                time.sleep(DRAIN_IDLE_SLEEP_S)
+
+    # --- shutdown -------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Stop taking, record what is still queued, finalise the bag (idempotent), report."""
+        if self.writer.closed:
+            return
+        self._stop_draining.set()
+        self._drain_thread.join(timeout=5.0)
+        self._drain_once()  # samples that arrived before the signal are not lost
+        self.writer.close()
+        counts = self.writer.stats.per_topic
+        total = sum(counts.values())
+        print(f"bag closed: {self.path} ({total} messages)", flush=True)
+        for topic, count in sorted(counts.items()):
+            print(f"  {topic}: {count}", flush=True)
+
+
+def main(args: list[str] | None = None, *, duration_s: float = 0.0, raise_errors: bool = False) -> int:
+    """Run the recorder until SIGINT/SIGTERM (or for duration_s > 0 seconds); 0 when the bag
+    was finalised. With raise_errors (the CLI), PkmError propagates instead of exit code 2."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    rclpy.init(args=args)
+    node: RecorderNode | None = None
+    code = 0
+    try:
+        node = RecorderNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        deadline = time.monotonic() + duration_s if duration_s > 0 else None
+        while rclpy.ok() and (deadline is None or time.monotonic() < deadline):
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RuntimeError as error:
+        # SIGTERM can shut the context down while the executor builds its wait set (RCLError,
+        # a RuntimeError): that is a shutdown like any other, unless the context is still valid.
+        if rclpy.ok():
+            raise
+        del error
+    except errors.PkmError as error:
+        if raise_errors:
+            raise
+        print(f"pkm_recorder: error: {error}", file=sys.stderr, flush=True)
+        code = 2
+    finally:
+        if node is not None:
+            try:
+                node.close()
+            except errors.PkmError as error:
+                print(f"pkm_recorder: error while closing: {error}", file=sys.stderr, flush=True)
+                code = 2
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,68 @@
+"""Test-side helpers for the ROS integration tests: start the machine's nodes as separate
+processes (real DDS, isolated domain from conftest) and talk to them with MachineClient.
+
+Reusable by other test modules (e.g. the recorder's): `start_machine(...)` returns the processes,
+`MachineClient` (pkm_controller.machine_client) sends setpoints and follows the state.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+from conftest import REPO_ROOT, ManagedProcess, python_module
+from pkm_controller.machine_client import MachineClient, MoveResult  # noqa: F401 - re-exported
+
+CONFIG = REPO_ROOT / "src" / "pkm_controller" / "config"
+NODE_NAMES = {"controller": "pkm_controller", "watchdog": "pkm_watchdog", "plant": "pkm_plant"}
+
+
+def node_argv(node: str, params: Sequence[str] = ()) -> list[str]:
+    """argv of one machine node with its YAML file and `name:=value` overrides."""
+    args = ["--ros-args", "-r", f"__node:={NODE_NAMES[node]}", "--params-file", str(CONFIG / f"{node}.yaml")]
+    for p in params:
+        args += ["-p", p]
+    return python_module(f"pkm_controller.nodes.{node}_node", *args)
+
+
+def start_machine(log_dir: Path, nodes: Sequence[str] = ("plant", "controller", "watchdog"),
+                  params: dict[str, Sequence[str]] | None = None,
+                  timeout_s: float = 240) -> dict[str, ManagedProcess]:
+    """Start each node in its own process (stopped by the caller with stop_machine)."""
+    params = params or {}
+    return {node: ManagedProcess(node_argv(node, params.get(node, ())), timeout_s=timeout_s,
+                                 log_path=log_dir / f"{node}.log") for node in nodes}
+
+
+def stop_machine(procs: dict[str, ManagedProcess]) -> None:
+    for proc in procs.values():
+        proc.stop()
+
+
+def joints_now(client: MachineClient) -> tuple[float, float, float]:
+    js = client.get("joints")
+    return (float(js.position[0]), float(js.position[1]), float(js.position[2]))
+
+
+def max_joint_motion(client: MachineClient, since_ns: int) -> float:
+    """Largest change (m) of any measured joint over the /joint_states samples stamped at or after
+    since_ns (ns, ROS time): header stamps, not receipt times, so a backlog does not count."""
+    from pkm_controller.conversions import time_to_ns
+
+    samples = [m for _, m in list(client.history["joints"])
+               if time_to_ns(m.header.stamp) >= since_ns and all(math.isfinite(v) for v in m.position)]
+    if len(samples) < 2:
+        return 0.0
+    first = samples[0].position
+    return max(abs(m.position[i] - first[i]) for m in samples for i in range(3))
+
+
+def now_ns(client: MachineClient) -> int:
+    return int(client.node.get_clock().now().nanoseconds)
+
+
+def wait_settled(client: MachineClient, timeout_s: float = 10.0) -> bool:
+    """Wait until the newest joint state shows every axis at rest (|v| < 1e-6 m/s)."""
+    return client.wait_for(lambda: client.get("joints") is not None
+                           and max(abs(v) for v in client.get("joints").velocity) < 1e-6, timeout_s)

@@ -1,0 +1,168 @@
+"""Integration tests of the machine over real DDS: plant, controller and watchdog in three
+processes (one machine for the whole module), driven by a MachineClient in this process."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from pkm_controller import conversions
+from pkm_controller.machine import load_machine
+from ros_client import (MachineClient, max_joint_motion, now_ns, start_machine, stop_machine,
+                        wait_settled)
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+ControllerStatus = {"OK": 0, "REFUSED_NON_FINITE": 1, "REFUSED_FRAME": 2, "REFUSED_STALE": 3,
+                    "REFUSED_OUTSIDE_WORKSPACE": 4, "REFUSED_DISABLED": 8, "FAULT": 10}
+
+
+@pytest.fixture(scope="module")
+def machine(tmp_path_factory):
+    procs = start_machine(tmp_path_factory.mktemp("machine"))
+    client = MachineClient("test_client")
+    try:
+        assert client.wait_ready(30.0), "machine did not come up: " + " | ".join(
+            p.output()[-400:] for p in procs.values())
+        yield procs, client
+    finally:
+        client.close()
+        stop_machine(procs)
+
+
+@pytest.fixture(scope="module")
+def geometry():
+    return load_machine(None)
+
+
+def _inside(geometry, fu: float, fv: float):
+    """A point of the useful workspace at fractions (fu, fv) of the half side, in (x, y)."""
+    ws = geometry.workspace
+    h = 0.5 * ws.side
+    c, s = math.cos(ws.angle), math.sin(ws.angle)
+    u, v = fu * h, fv * h
+    return ws.center[0] + c * u - s * v, ws.center[1] + s * u + c * v
+
+
+def test_move_arrives_within_tolerance(machine, geometry):
+    _, client = machine
+    x, y = _inside(geometry, 0.5, -0.3)
+    beta = 0.5 * geometry.beta_range[1]
+    result = client.move(x, y, beta, feed=0.1, timeout_s=30.0)
+    assert result.outcome == "arrived", result
+    # Measured pose (direct kinematics of the plant's encoders) within 0.1 mm / 1 mrad of the goal.
+    fb = result.state.feedback_tool
+    assert abs(fb[0] - x) < 1e-4 and abs(fb[1] - y) < 1e-4 and abs(fb[2] - beta) < 1e-3
+    # /pkm/tool_pose (PoseStamped, 1 kHz) agrees once this client has caught up with the stream.
+    def pose_close() -> bool:
+        pose = client.get("pose")
+        x_m, y_m, beta_m = conversions.pose_from_pose_stamped(pose, geometry.psi)
+        return abs(x_m - x) < 1e-4 and abs(y_m - y) < 1e-4 and abs(beta_m - beta) < 1e-3
+    assert client.wait_for(pose_close, 5.0)
+    assert client.get("pose").header.frame_id == "pkm_base"
+
+
+def _refusal_cases(geometry):
+    x_out = geometry.workspace.center[0] + geometry.workspace.side  # beyond the square in any rotation
+    return {
+        "outside workspace": dict(x=x_out, y=geometry.workspace.center[1], beta=0.0,
+                                  status="REFUSED_OUTSIDE_WORKSPACE"),
+        "beta outside range": dict(x=geometry.workspace.center[0], y=geometry.workspace.center[1],
+                                   beta=geometry.beta_range[1] + 0.3, status="REFUSED_OUTSIDE_WORKSPACE"),
+        "nan": dict(x=math.nan, y=0.0, beta=0.0, status="REFUSED_NON_FINITE"),
+        "inf": dict(x=0.0, y=math.inf, beta=0.0, status="REFUSED_NON_FINITE"),
+        "empty frame": dict(x=geometry.workspace.center[0], y=geometry.workspace.center[1], beta=0.0,
+                            frame_id="", status="REFUSED_FRAME"),
+        "wrong frame": dict(x=geometry.workspace.center[0], y=geometry.workspace.center[1], beta=0.0,
+                            frame_id="map", status="REFUSED_FRAME"),
+        "stale stamp": dict(x=geometry.workspace.center[0], y=geometry.workspace.center[1], beta=0.0,
+                            age_s=2.0, status="REFUSED_STALE"),
+    }
+
+
+@pytest.mark.parametrize("case", ["outside workspace", "beta outside range", "nan", "inf", "empty frame",
+                                  "wrong frame", "stale stamp"])
+def test_bad_setpoint_is_refused_and_machine_holds(machine, geometry, case):
+    _, client = machine
+    spec = _refusal_cases(geometry)[case]
+    assert wait_settled(client)
+    t0 = now_ns(client)
+    stamp = None
+    if "age_s" in spec:
+        now_ns = client.node.get_clock().now().nanoseconds
+        stamp = conversions.ns_to_time(now_ns - int(spec["age_s"] * 1e9))
+    stamp = client.send_setpoint(spec["x"], spec["y"], spec["beta"], frame_id=spec.get("frame_id", "pkm_base"),
+                                 stamp=stamp)
+    result = client.wait_result(stamp, 10.0)
+    assert result.outcome == "refused", result
+    assert result.status == ControllerStatus[spec["status"]], result
+    assert result.reason  # a specific reason, e.g. naming the coordinate
+    time.sleep(0.3)
+    # The machine holds: no joint moved by more than two encoder counts since the send.
+    assert max_joint_motion(client, t0) < 2.5e-6
+    # The refusal is on /diagnostics too (the controller publishes at once on a refusal).
+    assert client.wait_for(lambda: (d := client.diagnostic("pkm_controller: command")) is not None
+                           and "refused" in d.message, 3.0)
+
+
+def test_cli_move_reports_refusal_with_exit_code_1(machine, geometry):
+    proc = subprocess.run([sys.executable, "-m", "pkm_controller.cli.main", "move",
+                           str(geometry.workspace.center[0] + geometry.workspace.side), "0", "0",
+                           "--timeout", "15"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "REFUSED_OUTSIDE_WORKSPACE" in proc.stdout
+
+
+def test_plant_fault_stops_motion_and_is_reported(machine, geometry):
+    _, client = machine
+    results = client.set_parameters("pkm_plant", {"stuck_axis": 0})
+    assert results is not None and results[0].successful
+    try:
+        x, y = _inside(geometry, -0.6, 0.6)
+        result = client.move(x, y, 0.0, feed=0.15, timeout_s=20.0)
+        assert result.outcome == "fault", result
+        assert "rho1" in result.reason
+        diag = client.diagnostic("pkm_plant: axes")
+        assert diag is not None and conversions.diagnostic_level(diag.level) == 2 and "rho1" in diag.message
+        # Motion stops: after the controlled stop no joint moves.
+        assert wait_settled(client, 5.0)
+        t0 = now_ns(client)
+        time.sleep(0.4)
+        assert max_joint_motion(client, t0) < 2.5e-6
+        # New commands are refused while faulted.
+        refused = client.move(*_inside(geometry, 0.0, 0.0), 0.0, timeout_s=5.0)
+        assert refused.outcome in ("refused", "fault")
+    finally:
+        client.set_parameters("pkm_plant", {"stuck_axis": -1})
+        plant, controller = client.reset_faults()
+    assert plant.success, plant.message
+    assert controller.success, controller.message
+    back = client.move(*_inside(geometry, 0.0, 0.0), 0.0, timeout_s=30.0)
+    assert back.outcome == "arrived", back
+
+
+def test_killing_the_controller_brings_the_plant_to_a_controlled_stop(machine, geometry):
+    procs, client = machine
+    x, y = _inside(geometry, 0.8, 0.8)
+    client.send_setpoint(x, y, 0.0, feed=0.2)
+    assert client.wait_for(lambda: max(abs(v) for v in client.get("joints").velocity) > 0.05, 10.0)
+    procs["controller"].send_signal(signal.SIGKILL)
+    t_kill = time.monotonic()
+    # Within the plant's command timeout plus the braking time the axes are at rest, and they
+    # decelerated (no velocity jump to zero between two samples).
+    assert client.wait_for(lambda: max(abs(v) for v in client.get("joints").velocity) < 1e-6, 5.0)
+    samples = client.since("joints", t_kill)
+    speeds = [max(abs(v) for v in m.velocity) for m in samples]
+    dts = [(conversions.time_to_ns(b.header.stamp) - conversions.time_to_ns(a.header.stamp)) * 1e-9
+           for a, b in itertools.pairwise(samples)]
+    decel = [abs(s1 - s0) / dt for s0, s1, dt in zip(speeds, speeds[1:], dts, strict=False) if dt > 0]
+    axis_accel = max(a.acceleration for a in geometry.joint_limits.axes)
+    assert max(decel) <= axis_accel * 1.5
+    assert client.wait_for(lambda: (d := client.diagnostic("pkm_plant: axes")) is not None
+                           and "stale" in d.message, 3.0)
