@@ -137,6 +137,19 @@ def test_lambda_field_symmetry_and_the_optima(squares):
             assert any(math.hypot(p.x + q.x, p.y + q.y) < 1e-5 for q in sq.binding)
 
 
+def test_optima_agree_with_the_closed_forms_of_their_contacts(squares):
+    # Derived by hand (not from the tool). On the diagonal x = y = t: A = [[c, t], [t, c]] with
+    # c = sqrt(1 - t^2), B = c I, so lambda_2 = c / (c - t); lambda_2 = 3 gives t^2 = 4/13, and a
+    # square (a) around S with corners there has side 2 t. On the axis x = 0: J = [[1, -k], [0, 1]]
+    # with k = y / sqrt(1 - y^2), a shear (lambda_1 lambda_2 = 1, lambda_2 - lambda_1 = k);
+    # lambda_2 = 3 gives k = 8/3, y = 8 / sqrt(73), and a 45-deg square around S with corners on
+    # the axes has side sqrt(2) y. The search (which does not assume a centre) must land there.
+    assert squares["a"].side == pytest.approx(2.0 * math.sqrt(4.0 / 13.0), abs=1e-6)
+    assert squares["b"].side == pytest.approx(math.sqrt(2.0) * 8.0 / math.sqrt(73.0), abs=1e-6)
+    for sq in squares.values():
+        assert math.hypot(*sq.center) < 1e-4
+
+
 def test_erosion_grid_and_refined_side_agree(squares):
     for sq in squares.values():
         # The grid erosion (step 2 sqrt(2) L / 200) is a coarse lower/upper estimate of the side.
@@ -305,3 +318,12 @@ def test_design_core_imports_only_numpy_and_the_standard_library():
         for name in names:
             top = name.split(".")[0]
             assert top in allowed or top in sys.stdlib_module_names or top == "__future__", name
+
+
+def test_design_plot_writes_pngs(tmp_path: Path, capsys):
+    assert pkm_main(["design", "plot", "--output-dir", str(tmp_path), "--map-size", "4",
+                     "--workers", "1"]) == 0
+    capsys.readouterr()
+    for name in ("workspace.png", "beta_map.png", "leg3_margins.png"):
+        data = (tmp_path / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000

@@ -58,8 +58,9 @@ def assert_bag_holds_what_was_sent(bag: Path, sent: dict[str, list[list[int]]]) 
 
 @pytest.mark.slow
 def test_no_message_lost_over_30_s_at_control_rate(spawn, tmp_path):
-    """Per-topic counts and contents equal what the publisher sent: six streams at 1 kHz,
-    setpoints at 50 Hz, trajectories and diagnostics at 10 Hz, logs, for 30 s."""
+    """Per-topic counts and contents equal what the publisher sent, at the machine's rates
+    (joint states at 1 kHz, five streams at 500 Hz, setpoints at 50 Hz, trajectories and
+    diagnostics at 10 Hz, logs) for 30 s."""
     bag = tmp_path / "run.mcap"
     recorder = start_recorder(spawn, bag)
     publisher = start_publisher(spawn, tmp_path / "sent.json", rate=1000, duration=30)

@@ -23,14 +23,15 @@ from typing import Any
 REPO_ROOT = Path(__file__).resolve().parents[1]
 PUBLISHER_NODE = "bag_test_publisher"
 
-# topic -> (type, divider of the base rate): stream topics at the full rate, commands slower.
+# topic -> (type, divider of the base rate). At a base rate of 1 kHz this is the machine's load:
+# the plant publishes at 1 kHz, the controller and the watchdog at 500 Hz, commands slower.
 STREAMS: dict[str, tuple[str, int]] = {
-    "/pkm_controller/joint_trajectory": ("trajectory_msgs/msg/JointTrajectory", 1),
-    "/pkm_controller/controller_state": ("pkm_interfaces/msg/ControllerState", 1),
+    "/pkm_controller/joint_trajectory": ("trajectory_msgs/msg/JointTrajectory", 2),
+    "/pkm_controller/controller_state": ("pkm_interfaces/msg/ControllerState", 2),
     "/joint_states": ("sensor_msgs/msg/JointState", 1),
-    "/pkm/tool_pose": ("geometry_msgs/msg/PoseStamped", 1),
-    "/pkm/margins/commanded": ("pkm_interfaces/msg/SingularityMargins", 1),
-    "/pkm/margins/measured": ("pkm_interfaces/msg/SingularityMargins", 1),
+    "/pkm/tool_pose": ("geometry_msgs/msg/PoseStamped", 2),
+    "/pkm/margins/commanded": ("pkm_interfaces/msg/SingularityMargins", 2),
+    "/pkm/margins/measured": ("pkm_interfaces/msg/SingularityMargins", 2),
     "/pkm/tool_setpoint": ("pkm_interfaces/msg/ToolSetpoint", 20),
     "/pkm/tool_trajectory": ("pkm_interfaces/msg/ToolTrajectory", 100),
     "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", 100),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -55,7 +56,8 @@ def test_combined_margin_is_one_at_the_isotropic_point() -> None:
     ({"m_a": 0.2}, "m_a"),
     ({"m_b": 0.2}, "m_b"),
 ])
-def test_combined_margin_is_zero_on_each_edge_and_names_it(quantities: dict[str, float], binding: str) -> None:
+def test_combined_margin_is_zero_on_each_edge_and_names_it(quantities: dict[str, float],
+                                                            binding: str) -> None:
     value, name = combined_margin(_margins(**quantities), TH)
     assert value == pytest.approx(0.0, abs=1e-12)
     assert name == binding
@@ -71,7 +73,8 @@ def test_combined_margin_is_negative_outside_and_minus_inf_when_singular() -> No
 
 @settings(max_examples=60, deadline=None)
 @given(st.floats(0.05, 1.0), st.floats(1.0, 8.0), st.floats(-0.5, 1.0), st.floats(-0.5, 1.0))
-def test_combined_margin_matches_definition_and_vector_twin(l1: float, l2: float, ma: float, mb: float) -> None:
+def test_combined_margin_matches_definition_and_vector_twin(l1: float, l2: float, ma: float,
+                                                            mb: float) -> None:
     m = _margins(l1, l2, ma, mb)
     value, _ = combined_margin(m, TH)
     assert value == pytest.approx(_reference_margin(m, TH), abs=1e-12)
@@ -198,7 +201,8 @@ def test_check_setpoint_statuses() -> None:
 def test_status_values_match_the_messages() -> None:
     from pathlib import Path
     msg_dir = Path(__file__).resolve().parents[1] / "src" / "pkm_interfaces" / "msg"
-    for enum_type, msg in ((WatchdogStatus, "SingularityMargins.msg"), (CommandStatus, "ControllerState.msg")):
+    pairs = ((WatchdogStatus, "SingularityMargins.msg"), (CommandStatus, "ControllerState.msg"))
+    for enum_type, msg in pairs:
         constants = {}
         for line in (msg_dir / msg).read_text().splitlines():
             parts = line.split("#")[0].split()
@@ -240,7 +244,7 @@ def test_hysteresis_approach_decelerate_halt_latch_leave_ok() -> None:
 def test_hysteresis_scale_falls_monotonically_while_approaching() -> None:
     monitor = HysteresisMonitor(WD)
     scales = [monitor.update(m + 0.001, m).velocity_scale for m in np.linspace(0.2, 0.0, 60)]
-    assert all(a >= b for a, b in zip(scales, scales[1:], strict=False))
+    assert all(a >= b for a, b in itertools.pairwise(scales))
     assert scales[0] == 1.0 and scales[-1] == 0.0
 
 

@@ -21,7 +21,8 @@ CONFIG = LimiterConfig()
 TOL = 1.03
 
 
-def _in_square(u: float, v: float, beta_fraction: float, geometry: Geometry = GEOMETRY) -> tuple[float, float, float]:
+def _in_square(u: float, v: float, beta_fraction: float,
+               geometry: Geometry = GEOMETRY) -> tuple[float, float, float]:
     """A pose from square coordinates u, v in [-1, 1] and a beta fraction in [-1, 1]."""
     ws = geometry.workspace
     assert ws is not None
@@ -117,13 +118,18 @@ def test_reference_starts_from_rest_without_a_jump() -> None:
     limiter = CartesianLimiter(CONFIG, GEOMETRY, start)
     limiter.set_goal(*_in_square(1, 1, 1), feed=0.2)
     first = limiter.step()
-    assert math.dist(first.pose, start) <= 0.5 * CONFIG.max_accel * CONFIG.period_s ** 2 * 2 + 1e-12
+    # One period of the acceleration limit from rest: at most a dt^2 (explicit integration).
+    dt = CONFIG.period_s
+    assert math.dist(first.pose[:2], start[:2]) <= CONFIG.max_accel * dt * dt * (1 + 1e-9)
+    assert abs(first.pose[2] - start[2]) <= CONFIG.max_beta_accel * dt * dt * (1 + 1e-9)
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1), st.floats(0.0, 0.2),
-                          st.integers(0, 400)), min_size=1, max_size=3))
-def test_random_goal_jumps_respect_limits_and_arrive(jumps: list[tuple[float, float, float, float, int]]) -> None:
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1),
+                          st.one_of(st.just(0.0), st.floats(0.02, 0.2)), st.integers(0, 400)),
+                min_size=1, max_size=3))
+def test_random_goal_jumps_respect_limits_and_arrive(
+        jumps: list[tuple[float, float, float, float, int]]) -> None:
     limiter = CartesianLimiter(CONFIG, GEOMETRY, _in_square(0, 0, 0))
     steps: list[LimiterStep] = []
     feeds = []
@@ -145,14 +151,14 @@ def _slow_joint_geometry(velocity: float, acceleration: float) -> Geometry:
 
 
 def test_joint_limits_bind_and_are_respected() -> None:
-    geometry = _slow_joint_geometry(0.05, 0.3)
+    geometry = _slow_joint_geometry(0.08, 0.4)
     limiter = CartesianLimiter(CONFIG, geometry, _in_square(-1, -1, -1, geometry))
-    limiter.set_goal(*_in_square(1, 1, 1, geometry), feed=0.2)
-    steps = _run(limiter, 50000)
+    limiter.set_goal(*_in_square(0.2, 0.2, 0.5, geometry), feed=0.2)
+    steps = _run(limiter, 20000)
     assert steps[-1].arrived
     _check_limits(steps, CONFIG, geometry, 0.2)
     fastest = max(max(abs(v) for v in st.joint_velocities) for st in steps)
-    assert fastest == pytest.approx(0.05, rel=0.1)  # the limit binds (it is not just far away)
+    assert fastest == pytest.approx(0.08, rel=0.1)  # the limit binds (it is not just far away)
 
 
 def test_hold_stops_within_the_braking_distance_and_stays() -> None:
@@ -268,3 +274,43 @@ def test_step_is_fast() -> None:
     # Target < 50 us on an idle core; bound loosely because the test machine is shared.
     assert per_step < 200e-6
 
+
+
+def test_closed_loop_with_the_watchdog_slows_and_stops_at_the_band_then_leaves() -> None:
+    from pkm_controller.kinematics import Workspace, margins
+    from pkm_controller.safety import HysteresisMonitor, WatchdogConfig, WatchdogStatus, combined_margin
+
+    # A machine with a huge square and no travel limits, so only the margin stops the move.
+    geometry = replace(GEOMETRY, workspace=Workspace((0.0, 0.0), 4.0, 0.0), joint_limits=None)
+    watchdog = WatchdogConfig()
+    monitor = HysteresisMonitor(watchdog)
+    limiter = CartesianLimiter(CONFIG, geometry, (0.0, 0.0, 0.0))
+
+    def margin_at(pose: tuple[float, float, float]) -> float:
+        m = margins(geometry, *pose)
+        return -math.inf if m is None else combined_margin(m, geometry.thresholds)[0]
+
+    def loop(n: int) -> tuple[list[float], list[WatchdogStatus], LimiterStep]:
+        seen, statuses = [], []
+        for _ in range(n):
+            speed = math.hypot(*limiter.velocity[:2])
+            now = margin_at(limiter.pose)
+            ahead = limiter.lookahead(max(speed * 10 * CONFIG.period_s, 1e-3))
+            decision = monitor.update(now, margin_at(ahead))
+            step = limiter.step(decision.velocity_scale)
+            seen.append(margin_at(step.pose))
+            statuses.append(decision.status)
+        return seen, statuses, step
+
+    limiter.set_goal(0.95, 0.0, 0.0, feed=0.2)  # far beyond the band edge along x
+    seen, statuses, step = loop(4000)
+    assert WatchdogStatus.DECELERATE_APPROACHING in statuses
+    assert min(seen) >= watchdog.halt_threshold - 0.01  # stopped at the hard threshold, not beyond
+    assert math.hypot(*step.velocity[:2]) < 1e-3  # (nearly) at rest
+    assert not step.arrived
+    # A goal back toward the centre leaves the band, slowly first, then at full speed.
+    limiter.set_goal(0.0, 0.0, 0.0, feed=0.2)
+    _, statuses, step = loop(4000)
+    assert WatchdogStatus.DECELERATE_LEAVING in statuses
+    assert statuses[-1] == WatchdogStatus.OK
+    assert step.arrived

@@ -8,6 +8,8 @@ pkm_plant:
     position_gain: 200.0          # 1/s
     drive_lag_s: 0.005            # s
     encoder_resolution: 1.0e-6    # m
+    extrapolation_horizon_s: 0.01 # s, a late command is extrapolated by its velocity this long, then held
+    input_wait_s: 0.5             # s, the simulation runs up to this far behind real time while it waits for late commands
     drive_headroom: 1.5           # drive velocity/acceleration capability over the joint limits the controller plans with
     tool_load: [0.0, 0.0, 0.0]    # fx N, fy N, torque about j N m
     # Fault injection, settable at run time:

@@ -187,7 +187,8 @@ def _ray_exits(problem: _RayProblem, origins: FloatArray, directions: FloatArray
     lo = start.copy()
     hi = np.full(n, np.nan)
     pending = np.arange(n)
-    chunk = 32
+    # Small first chunks: a warm-started march (the compass search) exits within a few steps.
+    chunk = 4
     offset = 0
     while pending.size:
         steps = start[pending] + step * (offset + np.arange(1, chunk + 1))[:, None]
@@ -206,6 +207,7 @@ def _ray_exits(problem: _RayProblem, origins: FloatArray, directions: FloatArray
         hi[pending[~found & at_max]] = rho_max
         pending = pending[~done]
         offset += chunk
+        chunk = min(2 * chunk, 64)
     return _refine_exits(problem, origins, directions, lo, hi)
 
 

@@ -1,7 +1,9 @@
 """Simulated plant, ROS-free: three prismatic servo axes plus the mechanism.
 
 Each axis (`ServoAxis`) is a position loop around a velocity drive:
-  v_target = v_ff + position_gain * (p_ref - p), clamped to +-max_velocity;
+  v_target = v_ff + position_gain * (p_ref - p), the feedback part bounded by
+  sqrt(max_acceleration * |p_ref - p|) (so a step does not overshoot through the acceleration
+  limit), the sum clamped to +-max_velocity;
   the drive follows v_target with a first-order lag (time constant drive_lag_s), its rate of
   change clamped to +-max_acceleration; p integrates v and stops hard at the travel ends.
   p_ref is the last commanded position extrapolated with the commanded velocity (for at most
@@ -40,6 +42,8 @@ _STOPPED_VELOCITY = 1e-9
 # At most this many sub-steps per step() call; a longer gap (a descheduled node) is integrated
 # with the last sub-step stretched, which the stopping logic makes harmless (s / period).
 _MAX_SUBSTEPS = 1000
+# Pose change (m, rad) below which the efforts of the last Jacobian are reused.
+_EFFORT_REFRESH = 1e-3
 
 
 def _require(condition: bool, message: str) -> None:
@@ -185,8 +189,14 @@ class ServoAxis:
     def track(self, p_ref: float, v_ff: float, dt: float) -> None:
         """Follow the reference for dt seconds."""
         cfg = self.config
-        v_target = v_ff + cfg.position_gain * (p_ref - self.position)
-        v_target = min(cfg.max_velocity, max(-cfg.max_velocity, v_target))
+        error = p_ref - self.position
+        v_fb = cfg.position_gain * error
+        # Braking-aware loop: never ask for more speed toward the target than the axis can shed
+        # over the remaining error (half the acceleration, the lag takes the rest), so that a
+        # large step does not overshoot through the acceleration limit.
+        v_stop = math.sqrt(cfg.max_acceleration * abs(error))
+        v_fb = min(v_stop, max(-v_stop, v_fb))
+        v_target = min(cfg.max_velocity, max(-cfg.max_velocity, v_ff + v_fb))
         if cfg.drive_lag_s > 0.0:
             # Exact discretisation of the first-order lag, then the acceleration clamp.
             alpha = 1.0 - math.exp(-dt / cfg.drive_lag_s)
@@ -236,6 +246,7 @@ class PlantModel:
         self._faults: dict[str, str] = {}
         self._frozen: tuple[Vec3, Vec3] | None = None
         self._last_ferr: Vec3 = (0.0, 0.0, 0.0)
+        self._effort_cache: tuple[Vec3, Vec3, Vec3] | None = None
         self._fault_injection = config.faults
         self.set_faults(config.faults)
         # The first reading: quantised, without noise (the encoder's power-up value).
@@ -411,13 +422,22 @@ class PlantModel:
             true_positions=true_positions)
 
     def _efforts(self, pose: Vec3) -> Vec3:
-        """tau = J^T f (N) at pose, f = tool_load; zero load costs nothing."""
-        fx, fy, torque = self.config.tool_load
+        """tau = J^T f (N) at pose, f = tool_load; zero load costs nothing. The Jacobian costs
+        several IKs, so tau is reused while the pose stays within _EFFORT_REFRESH of the pose it
+        was computed at (J changes by ~1e-3 relative over 1 mm)."""
+        load = self.config.tool_load
+        fx, fy, torque = load
         if fx == 0.0 and fy == 0.0 and torque == 0.0:
             return (0.0, 0.0, 0.0)
+        cache = self._effort_cache
+        if cache is not None and cache[1] == load and max(
+                abs(a - b) for a, b in zip(cache[0], pose, strict=True)) <= _EFFORT_REFRESH:
+            return cache[2]
         jac = jacobians(self.geometry, pose[0], pose[1], pose[2])
         if jac is None:
             return (math.nan, math.nan, math.nan)
         j = jac.J.tolist()
         tau = [j[0][i] * fx + j[1][i] * fy + j[2][i] * torque for i in range(3)]
-        return (tau[0], tau[1], tau[2])
+        efforts = (tau[0], tau[1], tau[2])
+        self._effort_cache = (pose, load, efforts)
+        return efforts

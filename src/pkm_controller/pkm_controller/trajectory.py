@@ -35,11 +35,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 from pkm_controller import errors
 from pkm_controller.kinematics import Geometry, Status, inverse_kinematics, jacobians
 from pkm_controller.safety import CommandStatus
+
+if TYPE_CHECKING:
+    # Types only: the core's import check allows the core modules and errors at run time.
+    from pkm_controller.part_program import ProgramStep
 
 Vec3 = tuple[float, float, float]
 
@@ -49,8 +54,11 @@ _JOINT_LIMIT_USE = 0.95
 # Fraction of the acceleration bound used by the braking curve, so that the tracker stays on it
 # even when the bound shrinks along the path (joint-limited regions).
 _BRAKING_USE = 0.9
+MIN_FEED = 1e-5
+"""Smallest feed (m/s) a goal may ask for; a smaller positive feed is raised to it, so that every
+move ends in finite time."""
 # Scaled distance (m) the reference may move before the cached inverse Jacobian is refreshed.
-_JACOBIAN_REFRESH_M = 0.002
+_JACOBIAN_REFRESH_M = 0.005
 
 
 @dataclass(frozen=True)
@@ -170,7 +178,8 @@ class CartesianLimiter:
         self._reason = "ok"
 
     def set_goal(self, x: float, y: float, beta: float, feed: float = 0.0) -> None:
-        """Move to (x, y, beta) (m, m, rad) at feed (m/s; 0 = default; clamped to max_feed),
+        """Move to (x, y, beta) (m, m, rad) at feed (m/s; 0 = default; clamped to
+        [MIN_FEED, max_feed]),
         replacing the current move or path; starts from the current reference and velocity.
         The caller checks the goal (safety.check_pose) first; raises InputError on non-finite
         values."""
@@ -370,14 +379,14 @@ class CartesianLimiter:
 
     def _start_move(self, goal: Vec3, feed: float) -> None:
         cfg = self.config
-        self._feed = min(cfg.max_feed, feed) if feed > 0.0 else cfg.default_feed
+        self._feed = min(cfg.max_feed, max(MIN_FEED, feed)) if feed > 0.0 else cfg.default_feed
         self._k = self._scale_factor(self._feed)
         self._goal = goal
 
     def _move_duration(self, w: Waypoint) -> float:
         """Estimated duration (s) of a move from the current pose at rest to w (trapezoid)."""
         cfg = self.config
-        feed = min(cfg.max_feed, w.feed) if w.feed > 0.0 else cfg.default_feed
+        feed = min(cfg.max_feed, max(MIN_FEED, w.feed)) if w.feed > 0.0 else cfg.default_feed
         k = self._scale_factor(feed)
         x, y, b = self._pose
         d = math.sqrt((w.x - x) ** 2 + (w.y - y) ** 2 + (k * (w.beta - b)) ** 2)
@@ -459,8 +468,9 @@ class CartesianLimiter:
     def _joint_caps(self, x: float, y: float, b: float, k: float,
                     ux: float, uy: float, ub: float) -> tuple[float, float]:
         """(speed cap, acceleration cap) in scaled space from the joint limits at this pose:
-        rho_dot = J^-1 X_dot with X_dot = (x_dot, y_dot, s_dot / k); the speed cap uses the
-        direction of motion u, the acceleration cap the worst direction."""
+        rho_dot = J^-1 X_dot with X_dot = (x_dot, y_dot, s_dot / k), along the direction of motion
+        u (the acceleration of a straight move is along u; the part of a blend across u and the
+        change of J are caught by the post-step check, _joint_step_fraction)."""
         rows = self._joint_rows(x, y, b, k)
         if rows is None:
             return 0.0, self.config.max_accel
@@ -468,12 +478,10 @@ class CartesianLimiter:
         accel_cap = math.inf
         for i in range(3):
             r0, r1, r2 = rows[i]
-            gain_dir = abs(r0 * ux + r1 * uy + r2 * ub)
-            gain_any = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-            if gain_dir > 0.0:
-                speed_cap = min(speed_cap, _JOINT_LIMIT_USE * self._vmax[i] / gain_dir)
-            if gain_any > 0.0:
-                accel_cap = min(accel_cap, _JOINT_LIMIT_USE * self._amax[i] / gain_any)
+            gain = abs(r0 * ux + r1 * uy + r2 * ub)
+            if gain > 0.0:
+                speed_cap = min(speed_cap, _JOINT_LIMIT_USE * self._vmax[i] / gain)
+                accel_cap = min(accel_cap, _JOINT_LIMIT_USE * self._amax[i] / gain)
         return speed_cap, accel_cap
 
     def _joint_step_fraction(self, joints: Vec3) -> float:
@@ -542,3 +550,23 @@ class CartesianLimiter:
             reason=reason,
             waypoint_index=self._path_index,
         )
+
+
+def waypoints_from_program(steps: Sequence[ProgramStep], config: LimiterConfig,
+                           start_pose: Vec3) -> list[Waypoint]:
+    """Limiter waypoints of a parsed part program: a feed move keeps its feed (0 = default), a
+    rapid runs at config.max_feed, a dwell becomes the dwell_s of the waypoint before it (of a
+    waypoint at start_pose when the program starts with a dwell). No times: each waypoint is
+    executed as soon as the previous one is reached (time_from_start_s = 0)."""
+    waypoints: list[Waypoint] = []
+    for step in steps:
+        if step.kind == "dwell":
+            if waypoints:
+                last = waypoints[-1]
+                waypoints[-1] = replace(last, dwell_s=last.dwell_s + step.dwell_s)
+            else:
+                waypoints.append(Waypoint(0.0, *start_pose, feed=0.0, dwell_s=step.dwell_s))
+            continue
+        feed = config.max_feed if step.kind == "rapid" else step.feed
+        waypoints.append(Waypoint(0.0, step.x, step.y, step.beta, feed=feed))
+    return waypoints

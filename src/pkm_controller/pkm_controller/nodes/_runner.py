@@ -6,6 +6,7 @@ Kept out of the node classes so that each node file holds one node and nothing e
 from __future__ import annotations
 
 import math
+import signal
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -28,6 +29,10 @@ def run_node(factory: Callable[[], Any], args: Sequence[str] | None = None) -> N
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # A second Ctrl-C (a terminal and a process manager both signal) must not cut the
+        # clean-up short.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if node is not None:
             close = getattr(node, "close", None)
             if close is not None:

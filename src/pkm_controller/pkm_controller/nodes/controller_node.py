@@ -27,8 +27,10 @@ from pkm_controller.nodes._runner import declare, load_geometry, run_node
 Pose = tuple[float, float, float]
 
 # Parameters a running controller accepts changes of; the others need a restart.
-# At most this many limiter steps in one late callback (0.1 s at 500 Hz, the plant's command timeout); beyond, time is dropped.
-_MAX_CATCH_UP = 50
+# A late callback catches up at most this long (s); beyond, the reference slows down in real
+# time instead of jumping: the plant holds a late command after 10 ms (extrapolation_horizon_s),
+# so a longer jump would be a following error.
+_MAX_CATCH_UP_S = 0.01
 # Commands kept for the time-aligned following-error check (~1-2 s at 500 Hz).
 _HISTORY = 1000
 # A velocity scale below this counts as a halt (see _watchdog_scale).
@@ -61,7 +63,7 @@ class ControllerNode(Node):
                                         "halt when no watchdog margins arrive within watchdog_timeout_s")
         self.watchdog_timeout_s = declare(self, "watchdog_timeout_s", 0.5,
                                           "watchdog silence that halts motion, s")
-        self.following_error_limit = declare(self, "following_error_limit", 0.02,
+        self.following_error_limit = declare(self, "following_error_limit", 0.05,
                                              "reference - feedback per joint beyond which the controller faults, m")
         self.arrival_feedback_tolerance = declare(self, "arrival_feedback_tolerance", 5e-5,
                                                   "feedback within this of the reference counts as arrived, m")
@@ -253,7 +255,15 @@ class ControllerNode(Node):
 
     def _fault(self, reason: str) -> None:
         self.fault_reason = reason
-        if self.limiter is not None:
+        if self.limiter is not None and self.feedback_pose is not None:
+            # As LinuxCNC on a following error: motion stops and the command takes the measured
+            # position, so the axes hold where they are and the plant's fault can be reset.
+            self.limiter.reset(self.feedback_pose)
+            self.reference = self.feedback_pose
+            self.reference_velocity = (0.0, 0.0, 0.0)
+            self.joint_velocity = (0.0, 0.0, 0.0)
+            self.goal = self.feedback_pose
+        elif self.limiter is not None:
             self.limiter.hold()
         self.get_logger().error(reason)
         self.updater.force_update()
@@ -370,8 +380,9 @@ class ControllerNode(Node):
         # machine), catch up so that the reference keeps real time and the velocity
         # feed-forward the plant extrapolates with stays true.
         due = int((now - self._step_clock) / self.period_s + 0.5)
-        steps = max(1, min(_MAX_CATCH_UP, due))
-        self._step_clock = now if due > _MAX_CATCH_UP else self._step_clock + steps * self.period_s
+        max_steps = max(1, round(_MAX_CATCH_UP_S / self.period_s))
+        steps = max(1, min(max_steps, due))
+        self._step_clock = now if due > max_steps else self._step_clock + steps * self.period_s
         for _ in range(steps):
             step = self.limiter.step(scale)
             if not self._accept(step):

@@ -15,9 +15,9 @@ run time: lost_feedback (joint_states carry NaN positions), stuck_axis (-1 none,
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
-import time
 from typing import Any
 
 from rcl_interfaces.msg import SetParametersResult
@@ -26,6 +26,8 @@ from rclpy.node import Node
 from pkm_controller import conversions, diagnostics, topics
 from pkm_controller.nodes._runner import declare, load_geometry, run_node
 
+# A tick later than this after the previous one (s) means the process was descheduled.
+_STALL_S = 0.02
 _FAULT_PARAMETERS = ("lost_feedback", "stuck_axis", "noise_std")
 
 
@@ -65,6 +67,10 @@ class PlantNode(Node):
         self.psi = float(self.geometry.psi)
         self.faults = plant_model.FaultInjection(lost_feedback=bool(lost), stuck_axis=int(stuck),
                                                  noise_std=float(noise), seed=int(seed))
+        self.extrapolation_horizon_s = declare(
+            self, "extrapolation_horizon_s", 0.01,
+            "a command is extrapolated by its velocity for at most this long, s; then it is held "
+            "(a late controller near the end of a move must not drag the axes past the goal)")
         headroom = declare(self, "drive_headroom", 1.5,
                            "drive velocity and acceleration capability / the machine's joint limits (>= 1): "
                            "the controller plans up to the joint limits, the drive needs room to correct")
@@ -84,10 +90,22 @@ class PlantNode(Node):
             from pkm_controller.errors import ConfigError
             raise ConfigError(f"the workspace centre is not reachable: {ik.reason}")
         self.model = plant_model.PlantModel(self.config, self.geometry, tuple(ik.joints))
-        self.t0 = time.monotonic()
-        self.state: Any = None
+        self.input_wait_s = declare(
+            self, "input_wait_s", 0.5,
+            "the simulation runs up to this far behind real time while it waits for commands, s")
+        # Model time (s) = ROS time - t_base; commands are dated by their header stamp plus
+        # time_from_start, so that after either process was descheduled the plant replays them
+        # in order instead of integrating a stretch with a stale one.
+        self.t_base_ns = int(self.get_clock().now().nanoseconds)
+        self.sim_t = 0.0
+        self.last_tick_wall = 0.0
+        self.skipped = False
+        self._dbg: collections.deque[Any] = collections.deque(maxlen=60)
+        self.queue: collections.deque[tuple[float, Any, Any]] = collections.deque()
         self.command_t = -math.inf
         self.commands = 0
+        self.last_command: Any = None
+        self.held = False
         self.known_faults: tuple[Any, ...] = ()
         self.rate_check = diagnostics.FrequencyStatus(rate, rate)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -95,18 +113,22 @@ class PlantNode(Node):
         stream = conversions.qos_profile(topics.STREAM_QOS)  # lossless at the plant rate
         self.joint_pub = self.create_publisher(JointState, topics.JOINT_STATES.name, stream)
         self.pose_pub = self.create_publisher(PoseStamped, topics.TOOL_POSE.name, stream)
-        # Only the newest command matters (the model extrapolates it by its velocity).
-        latest = conversions.qos_profile(conversions.CONTROL_INPUT_QOS)
-        self.create_subscription(JointTrajectory, topics.JOINT_COMMANDS.name, self._on_command, latest)
+        # Every command is replayed in time order (see _tick): the deep stream queue.
+        self.create_subscription(JointTrajectory, topics.JOINT_COMMANDS.name, self._on_command, stream)
         self.create_service(ResetFaults, topics.PLANT_RESET_FAULTS[0], self._on_reset)
         self.updater = diagnostics.Updater(self, hardware_id=f"pkm/{self.geometry.name}/axes")
         self.updater.add("axes", self._diag_axes)
         self.updater.add("servo loop", self._diag_loop)
         self.create_timer(self.period_s, self._tick)
-        self.get_logger().info(f"plant rate {rate:g} Hz, start joints {tuple(round(v, 5) for v in ik.joints)}")
+        start = tuple(round(v, 5) for v in ik.joints)
+        self.get_logger().info(f"plant rate {rate:g} Hz, start joints {start} m")
 
     def _now(self) -> float:
-        return time.monotonic() - self.t0
+        """Model time of the last step (s since the node started, on the ROS clock)."""
+        return self.sim_t
+
+    def _wall(self) -> float:
+        return (int(self.get_clock().now().nanoseconds) - self.t_base_ns) * 1e-9
 
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
         changes: dict[str, Any] = {}
@@ -139,9 +161,36 @@ class PlantNode(Node):
             self.get_logger().warning("unusable joint command ignored (missing joints or non-finite)",
                                       throttle_duration_sec=1.0)
             return
-        self.command_t = self._now()
+        due = ((conversions.time_to_ns(msg.header.stamp) - self.t_base_ns) * 1e-9
+               + conversions.duration_to_seconds(msg.points[0].time_from_start))
+        if conversions.time_to_ns(msg.header.stamp) == 0:
+            due = self._wall()  # an unstamped command is due on receipt
+        self.queue.append((due, point[0], point[1]))
         self.commands += 1
-        self.model.command(point[0], point[1], self.command_t)
+
+    def _apply(self, due: float, positions: Any, velocities: Any) -> None:
+        t = max(due, self.sim_t)
+        if t > self.sim_t:
+            self._step_to(t)
+        self.command_t = t
+        self.last_command = (positions, velocities)
+        self.held = False
+        self.model.command(positions, velocities, t)
+
+    def _step_to(self, t: float) -> Any:
+        """Integrate the model to t; past the extrapolation horizon of the last command, hold
+        its extrapolated position (dated so that the model's command timeout still runs from
+        the real command)."""
+        h = self.extrapolation_horizon_s
+        if not self.held and self.last_command is not None and t - self.command_t > h:
+            self.state = self.model.step(self.command_t + h)
+            positions, velocities = self.last_command
+            held = tuple(p + v * h for p, v in zip(positions, velocities, strict=True))
+            self.model.command(held, (0.0, 0.0, 0.0), self.command_t + h)
+            self.held = True
+        self.state = self.model.step(t)
+        self.sim_t = max(self.sim_t, t)
+        return self.state
 
     def _on_reset(self, request: Any, response: Any) -> Any:
         ok, message = self.model.reset_faults()
@@ -152,8 +201,25 @@ class PlantNode(Node):
 
     def _tick(self) -> None:
         self.rate_check.tick()
-        state = self.model.step(self._now())
-        self.state = state
+        wall = self._wall()
+        if wall - self.last_tick_wall > _STALL_S and not self.skipped:
+            # This process was descheduled: the executor runs timers before subscriptions, so
+            # let the commands that queued up meanwhile arrive before integrating the gap.
+            self.skipped = True
+            return
+        self.skipped = False
+        self.last_tick_wall = wall
+        # Run up to real time, but no further than the newest command's due time while
+        # commands are late by less than input_wait_s; a controller that is gone for longer
+        # leaves the plant in real time, where the model's command timeout stops the axes.
+        newest = self.queue[-1][0] if self.queue else self.command_t
+        target = min(wall, max(newest, wall - self.input_wait_s))
+        applied = 0
+        while self.queue and self.queue[0][0] <= target:
+            self._apply(*self.queue.popleft())
+            applied += 1
+        state = self._step_to(max(target, self.sim_t))
+        self._dbg.append((round(wall, 4), round(target, 4), round(self.sim_t, 4), applied, len(self.queue), round(newest, 4), tuple(round(e*1e3, 2) for e in state.following_errors)))
         if tuple(state.faults) != self.known_faults:
             new = [f for f in state.faults if f not in self.known_faults]
             self.known_faults = tuple(state.faults)
@@ -161,11 +227,10 @@ class PlantNode(Node):
                 self.get_logger().error(f"fault: {reason}")
             if new:
                 self.updater.force_update()  # the controller learns of the fault now, not in 1 s
-        stamp = self.get_clock().now().to_msg()
-        if state.feedback_valid:
-            positions = state.positions
-        else:
-            positions = (math.nan, math.nan, math.nan)  # lost feedback: what a broken encoder gives
+        # Stamped with the model time: the controller compares it with its reference at that time.
+        stamp = conversions.ns_to_time(self.t_base_ns + round(self.sim_t * 1e9))
+        # Lost feedback: NaN positions, what a broken encoder gives.
+        positions = state.positions if state.feedback_valid else (math.nan, math.nan, math.nan)
         self.joint_pub.publish(conversions.joint_state(stamp, positions, state.velocities, state.efforts))
         if state.feedback_valid and state.pose is not None and all(math.isfinite(v) for v in state.pose):
             self.pose_pub.publish(conversions.pose_stamped(tuple(state.pose), self.psi, stamp))

@@ -14,7 +14,8 @@ std_msgs/Header, `restamp:=none` republishes the bytes untouched as `ros2 bag pl
 stamp is patched in the CDR bytes (bytes 4-11 after the encapsulation header), not deserialised.
 
 Parameters: bag, rate (1.0), start_offset_s (0), loop (false), topics ([] = all), remap
-(["OLD:=NEW", ...]), restamp ("auto"), delay_s (1.0 s for discovery before the first message).
+(["OLD:=NEW", ...]), restamp ("auto"), wait_for_subscribers_s (5 s: wait until every topic has a
+subscriber, since volatile samples sent before matching are lost), delay_s (0.5 s after that).
 """
 
 from __future__ import annotations
@@ -135,7 +136,9 @@ class PlayerNode(Node):
         self._declare("remap", [""], "topic remaps OLD:=NEW", kind=string_array)
         self._declare("restamp", "auto", "rewrite header.stamp to now: auto (pkm setpoints and "
                       "trajectories), all (every Header type), none")
-        self._declare("delay_s", 1.0, "wait before the first message, for discovery (s)")
+        self._declare("delay_s", 0.5, "wait this long after matching, before the first message (s)")
+        self._declare("wait_for_subscribers_s", 5.0,
+                      "wait up to this long until every topic has a subscriber (s); 0 = do not wait")
         self.add_on_set_parameters_callback(self._validate)
         problem = self._check({n: self.get_parameter(n).value for n in ("bag", "rate", "start_offset_s",
                                                                         "restamp", "delay_s", "remap")})
@@ -145,6 +148,7 @@ class PlayerNode(Node):
         self.rate = float(value("rate").value)
         self.loop = bool(value("loop").value)
         self.delay_s = float(value("delay_s").value)
+        self.wait_for_subscribers_s = float(value("wait_for_subscribers_s").value)
         self.plan = make_plan(Path(value("bag").value), list(value("topics").value),
                               parse_remaps(list(value("remap").value)),
                               float(value("start_offset_s").value), str(value("restamp").value))
@@ -193,6 +197,15 @@ class PlayerNode(Node):
         import rclpy
 
         published = 0
+        # Volatile topics: a message published before discovery matched a subscriber is gone for
+        # it. Wait (bounded) until every publisher has a subscriber, then the delay.
+        deadline = time.monotonic() + self.wait_for_subscribers_s
+        while keep_going() and time.monotonic() < deadline and not all(
+                p.get_subscription_count() > 0 for p in self._publishers_by_topic.values()):
+            time.sleep(0.02)
+        unmatched = [t for t, p in self._publishers_by_topic.items() if p.get_subscription_count() == 0]
+        if unmatched and self.wait_for_subscribers_s > 0:
+            self.get_logger().warn(f"no subscriber yet on {', '.join(unmatched)}: playing anyway")
         if self.delay_s > 0:
             time.sleep(self.delay_s)
         while keep_going():

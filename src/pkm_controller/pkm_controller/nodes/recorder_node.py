@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import datetime
 import os
+import signal
 import sys
 import threading
 import time
@@ -40,9 +41,10 @@ from pkm_controller.bag.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S
 GRAPH_POLL_PERIOD_S = 0.5
 DRAIN_IDLE_SLEEP_S = 0.001
 """Sleep of the drain thread when every queue was empty (s): bounds latency, costs ~1 % CPU."""
-SUBSCRIPTION_DEPTH = 1000
-"""Reader queue depth (messages): ~1 s at the control rate, so that a descheduled executor loses
-nothing (a depth of 10 lost up to 2 % of a 1 kHz stream here)."""
+SUBSCRIPTION_DEPTH = 5000
+"""Reader queue depth (messages): 5 s at 1 kHz, so that a descheduled drain thread loses nothing
+(a depth of 10 lost up to 2 % of a 1 kHz stream here; 1000 lost samples under a load of 9 on
+2 cores). Memory: depth x message size, a few MB per stream at most."""
 # Topics never recorded with "*": the parameter service plumbing of every node.
 _SKIPPED_WITH_ALL = ("/parameter_events",)
 
@@ -135,6 +137,7 @@ class RecorderNode(Node):
         self._drain_thread.start()
         self.get_logger().info(f"recording to {self.path}")
         print(f"recording to {self.path}", flush=True)
+        self._subscribe_known_topics()
         self._poll_graph()
         self._graph_timer = self.create_timer(GRAPH_POLL_PERIOD_S, self._poll_graph)
 
@@ -173,6 +176,24 @@ class RecorderNode(Node):
         return [name for name, _ in self.get_topic_names_and_types()
                 if name not in self._recording and name not in _SKIPPED_WITH_ALL]
 
+    def _subscribe_known_topics(self) -> None:
+        """Subscribe at once to the wanted machine topics, publishers or not.
+
+        A short-lived publisher (`./pkm move` sends one setpoint) would be gone before the next
+        graph poll; the machine's types and QoS are known from topics.py, so there is no need to
+        wait for discovery. Without publishers yet, the channel records the contract's QoS.
+        """
+        specs = {spec.name: spec for spec in topics.MACHINE_TOPICS}
+        for topic in self._wanted:
+            spec = specs.get(topic)
+            if spec is None or topic in self._recording:
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            try:
+                self._subscribe(topic, spec.type, publishers, contract=spec.qos)
+            except (errors.PkmError, AttributeError, ModuleNotFoundError, ValueError) as error:
+                self.get_logger().error(f"cannot record {topic} ({spec.type}): {error}")
+
     def _poll_graph(self) -> None:
         if self.writer.flush_error is not None:
             self.get_logger().fatal(f"bag writing failed: {self.writer.flush_error}")
@@ -188,9 +209,14 @@ class RecorderNode(Node):
                 self.get_logger().error(f"cannot record {topic} ({type_name}): {error}")
                 self._recording[topic] = None  # do not retry every poll
 
-    def _subscribe(self, topic: str, type_name: str, publishers: list[Any]) -> None:
+    def _subscribe(self, topic: str, type_name: str, publishers: list[Any],
+                   contract: topics.QosSpec | None = None) -> None:
         same_type = [p for p in publishers if p.topic_type == type_name]
         offered = [bag_qos.from_rclpy_profile(p.qos_profile) for p in same_type]
+        if not offered and contract is not None:
+            offered = [bag_qos.QosProfileData(
+                depth=contract.depth, reliability="reliable" if contract.reliable else "best_effort",
+                durability="transient_local" if contract.transient_local else "volatile")]
         type_hash = next((h for h in (_hash_text(p.topic_type_hash) for p in same_type) if h), "")
         type_hash = type_hash or schemas.type_hash(type_name)
         definition = schemas.full_definition(type_name)
@@ -281,6 +307,10 @@ def main(args: list[str] | None = None, *, duration_s: float = 0.0, raise_errors
         print(f"pkm_recorder: error: {error}", file=sys.stderr, flush=True)
         code = 2
     finally:
+        # A second Ctrl-C (or `timeout` forwarding the group's SIGINT) must not abort the
+        # finalisation half-way: from here on the bag is closed whatever arrives.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if node is not None:
             try:
                 node.close()

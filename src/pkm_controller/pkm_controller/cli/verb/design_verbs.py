@@ -245,7 +245,9 @@ class DesignLeg(Verb):
                             metavar=("LOW", "HIGH", "N"), help="L1 grid of --map (m; default 0.2 2 41)")
         parser.add_argument("--l2-grid", type=float, nargs=3, default=[0.2, 4.0, 41],
                             metavar=("LOW", "HIGH", "N"), help="L2 grid of --map (m; default 0.2 4 41)")
-        parser.add_argument("--workers", type=int, default=2, help="processes for --map (default 2)")
+        parser.add_argument("--workers", type=int, default=1,
+                            help="processes for --map (default 1: a 41 x 41 map takes well under "
+                                 "a second, less than starting a second process pays back)")
         parser.add_argument("--best-ratio", action="store_true",
                             help="best L2/L1 for --l1 within --ratio-range")
         parser.add_argument("--ratio-range", type=_positive, nargs=2, default=[1.0, 3.0],
@@ -441,12 +443,14 @@ class DesignPlot(Verb):
                             help="directory of the PNG files (default out/design)")
         parser.add_argument("--l1", type=_positive, default=1.0, metavar="M", help="L1 of the design (m)")
         parser.add_argument("--l2", type=_positive, default=1.8, metavar="M", help="L2 of the design (m)")
-        parser.add_argument("--square", choices=("a", "b"), default="b", help="square of leg 3 (default b)")
+        parser.add_argument("--square", type=_square_choice, default="b", metavar="{a,b,SIDE}",
+                            help="square of leg 3: a, b or a side in m (centred at S, at 45 deg; "
+                                 "default b)")
         parser.add_argument("--threshold", type=_positive, default=0.2, metavar="T",
                             help="lower bound of m_a and m_b (default 0.2)")
         parser.add_argument("--map-size", type=int, default=41, metavar="N",
                             help="N x N grid of the beta map (default 41)")
-        parser.add_argument("--workers", type=int, default=2, help="processes for the map (default 2)")
+        parser.add_argument("--workers", type=int, default=1, help="processes for the map (default 1)")
 
     def main(self, args: argparse.Namespace) -> int:
         from pkm_controller import design, design_plots
@@ -461,7 +465,14 @@ class DesignPlot(Verb):
             raise errors.InputError(f"cannot create {out}: {error}") from None
         squares = design.useful_workspaces(args.L, thresholds)
         written = [design_plots.plot_workspace(args.L, thresholds, squares, out / "workspace.png")]
-        square = squares[args.square]
+        if isinstance(args.square, str):
+            square = squares[args.square]
+            square_label = f"square ({args.square})"
+        else:
+            side = float(args.square)
+            square = design.SquareResult(design.DesignStatus.OK, "explicit side", f"{side:g} m",
+                                         design.ANGLE_B, side, side * side, (0.0, 0.0), (), 0)
+            square_label = "square"
         n = args.map_size
         l1s = [0.2 + 1.8 * i / (n - 1) for i in range(n)]
         l2s = [0.2 + 3.8 * i / (n - 1) for i in range(n)]
@@ -471,7 +482,7 @@ class DesignPlot(Verb):
                                              workers=max(1, args.workers))
         written.append(design_plots.plot_beta_map(beta_map, out / "beta_map.png",
                                                   design_point=(args.l1, args.l2),
-                                                  square_label=f"square ({args.square})"))
+                                                  square_label=square_label))
         leg = design.beta_range(args.l1, args.l2, square.side, args.threshold, center=square.center,
                                 psi=square.angle)
         written.append(design_plots.plot_leg3_margins(square, leg, out / "leg3_margins.png"))

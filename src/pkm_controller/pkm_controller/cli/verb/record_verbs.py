@@ -14,11 +14,11 @@ from pkm_controller.cli.verb import Verb
 
 
 def _ros_list(values: list[str]) -> str:
-    """A ROS parameter string array literal: [a,b,c]."""
+    """A ROS parameter string array literal (YAML flow, single-quoted): ['a','b:=c']."""
     for value in values:
-        if "," in value or "]" in value:
-            raise errors.InputError(f"{value!r}: a topic name cannot contain ',' or ']'")
-    return "[" + ",".join(values) + "]"
+        if "'" in value:
+            raise errors.InputError(f"{value!r}: a topic name cannot contain a quote")
+    return "[" + ",".join(f"'{v}'" for v in values) + "]"
 
 
 class RecordVerb(Verb):
@@ -52,7 +52,7 @@ class RecordVerb(Verb):
         if args.output:
             params += ["-p", f"output_path:={Path(args.output).resolve()}"]
         if args.all:
-            params += ["-p", "topics:=[*]"]
+            params += ["-p", "topics:=['*']"]
         elif args.topics:
             params += ["-p", f"topics:={_ros_list(args.topics)}"]
         return recorder_node.main(["pkm_record", "--ros-args", *params], duration_s=args.duration,
@@ -76,7 +76,10 @@ class ReplayVerb(Verb):
         parser.add_argument("--remap", nargs="+", default=[], metavar="OLD:=NEW", help="rename topics")
         parser.add_argument("--restamp", choices=("auto", "all", "none"), default="auto",
                             help="rewrite header.stamp to now: auto = pkm setpoints/trajectories")
-        parser.add_argument("--delay", type=float, default=1.0, help="wait S seconds for discovery first")
+        parser.add_argument("--delay", type=float, default=0.5,
+                            help="wait S seconds after the subscribers matched, before the first message")
+        parser.add_argument("--wait-subscribers", type=float, default=5.0,
+                            help="wait up to S seconds until every topic has a subscriber (0: no wait)")
 
     def main(self, args: argparse.Namespace) -> int:
         bag = Path(args.bag)
@@ -84,15 +87,16 @@ class ReplayVerb(Verb):
             raise errors.InputError(f"no such bag file: {args.bag}")
         if args.rate <= 0:
             raise errors.InputError(f"--rate must be > 0, got {args.rate}")
-        if args.start_offset < 0 or args.delay < 0:
-            raise errors.InputError("--start-offset and --delay must be >= 0 s")
+        if args.start_offset < 0 or args.delay < 0 or args.wait_subscribers < 0:
+            raise errors.InputError("--start-offset, --delay and --wait-subscribers must be >= 0 s")
         from pkm_controller.nodes import player_node
 
         player_node.parse_remaps(args.remap)  # fail early on a malformed remap
         params = ["-p", f"bag:={bag.resolve()}", "-p", f"rate:={float(args.rate)}",
                   "-p", f"start_offset_s:={float(args.start_offset)}",
                   "-p", f"loop:={'true' if args.loop else 'false'}", "-p", f"restamp:={args.restamp}",
-                  "-p", f"delay_s:={float(args.delay)}"]
+                  "-p", f"delay_s:={float(args.delay)}",
+                  "-p", f"wait_for_subscribers_s:={float(args.wait_subscribers)}"]
         if args.topics:
             params += ["-p", f"topics:={_ros_list(args.topics)}"]
         if args.remap:
