@@ -22,15 +22,16 @@ sys.path.insert(0, str(REPO / "tests"))
 
 def sample_payloads(count: int) -> list[bytes]:
     """CDR of small JointState messages (about 100 bytes), serialised by rosbags."""
-    from test_recorder_support import rosbags_typestore
-
     import numpy as np
+
+    from test_recorder_support import rosbags_typestore
 
     store = rosbags_typestore()
     t = store.types
     out = []
     for i in range(256):
-        header = t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=i, nanosec=i), frame_id="")
+        stamp = t["builtin_interfaces/msg/Time"](sec=i, nanosec=i)
+        header = t["std_msgs/msg/Header"](stamp=stamp, frame_id="")
         msg = t["sensor_msgs/msg/JointState"](header=header, name=["rho1", "rho2", "rho3"],
                                                position=np.array([i * 1e-4, 0.2, 0.3]),
                                                velocity=np.array([0.0, 0.0, 0.0]), effort=np.zeros(0))
@@ -104,11 +105,13 @@ def bench_loss(seconds: float, directory: Path) -> dict[str, object]:
     sent = {k: len(v) for k, v in json.loads(sent_log.read_text()).items() if k != "/rosout"}
     recorded = {t.name: t.count for t in bag_info(bag).topics}
     lost = {topic: sent[topic] - recorded.get(topic, 0) for topic in sent}
-    return {"seconds": seconds, "sent": sum(sent.values()), "lost": sum(lost.values()), "per_topic_lost": lost}
+    return {"seconds": seconds, "sent": sum(sent.values()), "lost": sum(lost.values()),
+            "per_topic_lost": lost}
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--messages", type=int, default=200_000)
     parser.add_argument("--loss-seconds", type=float, default=10.0)
     parser.add_argument("--no-ros", action="store_true", help="skip the end-to-end loss run")
@@ -138,11 +141,14 @@ def main() -> int:
     print("| writer | messages/s | MB/s (payload) | file size | ratio to floor |")
     print("|---|---:|---:|---:|---:|")
     print(f"| pkm BagWriter (flush+fsync every 0.2 s) | {result['ours_msgs_per_s']:,.0f} | "
-          f"{result['ours_mb_per_s']:.1f} | {ours['file_bytes'] / 1e6:.2f} MB | {result['ours_to_floor']:.2f} |")
-    print(f"| mcap Writer alone (floor) | {result['floor_msgs_per_s']:,.0f} | {result['floor_mb_per_s']:.1f} | "
+          f"{result['ours_mb_per_s']:.1f} | {ours['file_bytes'] / 1e6:.2f} MB | "
+          f"{result['ours_to_floor']:.2f} |")
+    print(f"| mcap Writer alone (floor) | {result['floor_msgs_per_s']:,.0f} | "
+          f"{result['floor_mb_per_s']:.1f} | "
           f"{floor['file_bytes'] / 1e6:.2f} MB | 1.00 |")
     if loss is not None:
-        print(f"\nRecorder node at the machine's rates for {loss['seconds']:.0f} s: {loss['sent']} messages sent, "
+        print(f"\nRecorder node at the machine's rates for {loss['seconds']:.0f} s: "
+              f"{loss['sent']} messages sent, "
               f"{loss['lost']} lost ({loss['per_topic_lost']})")
     return 0
 

@@ -125,7 +125,8 @@ def test_request_and_replay_offer_follow_rosbag2s_adaptation():
     recorded = qos.QosProfileData(history="unknown", depth=0, reliability="best_effort")
     offer = qos.offer_for_replay([recorded], 50)
     assert (offer.history, offer.depth, offer.reliability) == ("keep_last", 50, "best_effort")
-    assert qos.offer_for_replay([reliable, best_effort], 10).reliability == "reliable"  # disagreement: default
+    # Publishers that disagree: rosbag2's default offer (reliable).
+    assert qos.offer_for_replay([reliable, best_effort], 10).reliability == "reliable"
 
 
 def test_bad_qos_text_is_a_bag_error():

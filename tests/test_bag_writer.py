@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from test_recorder_support import rosbags_typestore, to_plain
 
 from pkm_controller import errors
 from pkm_controller.bag import qos, schemas
@@ -21,6 +20,7 @@ from pkm_controller.bag.info import bag_info, format_info
 from pkm_controller.bag.reader import BagScanner
 from pkm_controller.bag.repair import RepairStatus, repair
 from pkm_controller.bag.writer import BagWriter, check_writable
+from test_recorder_support import rosbags_typestore, to_plain
 
 STORE = rosbags_typestore()
 T0 = 1_797_000_000_000_000_000  # ns since the epoch
@@ -37,7 +37,8 @@ def message(type_name: str, i: int):
     time = t["builtin_interfaces/msg/Time"](sec=i, nanosec=7)
     header = t["std_msgs/msg/Header"](stamp=time, frame_id="pkm_base")
     if type_name == "sensor_msgs/msg/JointState":
-        return t[type_name](header=header, name=["rho1", "rho2", "rho3"], position=np.array([i * 1e-3, 0.5, -1.0]),
+        return t[type_name](header=header, name=["rho1", "rho2", "rho3"],
+                            position=np.array([i * 1e-3, 0.5, -1.0]),
                             velocity=np.array([0.1, 0.2, 0.3]), effort=np.array([], dtype=np.float64))
     if type_name == "pkm_interfaces/msg/SingularityMargins":
         values = {name: float(i) * 0.01 for name in (

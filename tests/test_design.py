@@ -150,6 +150,14 @@ def test_optima_agree_with_the_closed_forms_of_their_contacts(squares):
         assert math.hypot(*sq.center) < 1e-4
 
 
+def test_the_optimum_scales_with_the_leg_length(squares):
+    # J is dimensionless and depends on (x / L, y / L) only: the squares scale with L.
+    scaled = design.largest_square(2.0, design.ANGLE_B, BAND, kind="b")
+    assert scaled.side == pytest.approx(2.0 * squares["b"].side, abs=2e-6)
+    assert math.hypot(scaled.center[0] - 2.0 * squares["b"].center[0],
+                      scaled.center[1] - 2.0 * squares["b"].center[1]) < 2e-4
+
+
 def test_erosion_grid_and_refined_side_agree(squares):
     for sq in squares.values():
         # The grid erosion (step 2 sqrt(2) L / 200) is a coarse lower/upper estimate of the side.

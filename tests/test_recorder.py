@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+
 from conftest import python_module, wait_for
 from test_recorder_support import PUBLISHER_NODE, STREAMS, decode_bag, make_message, to_plain
 
@@ -76,7 +77,8 @@ def test_no_message_lost_over_30_s_at_control_rate(spawn, tmp_path):
     with open(bag, "rb") as stream:
         summary = make_reader(stream).get_summary()
     assert summary is not None and summary.statistics is not None
-    by_topic = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
+    by_topic = {summary.channels[cid].topic: n
+                for cid, n in summary.statistics.channel_message_counts.items()}
     for topic, count in counts.items():
         assert by_topic[topic] == count
 

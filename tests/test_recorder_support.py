@@ -169,6 +169,7 @@ def _publisher_main(argv: list[str]) -> int:
 
     import rclpy
     from rclpy.executors import ExternalShutdownException
+
     from pkm_controller import topics
     from pkm_controller.bag.schemas import message_class as get_message
     from pkm_controller.conversions import qos_profile
@@ -183,7 +184,8 @@ def _publisher_main(argv: list[str]) -> int:
     sent["/rosout"] = []
     try:
         deadline = time.monotonic() + options.wait_subscribers
-        while time.monotonic() < deadline and not all(p.get_subscription_count() for p in publishers.values()):
+        while time.monotonic() < deadline and not all(
+                p.get_subscription_count() for p in publishers.values()):
             rclpy.spin_once(node, timeout_sec=0.05)
         time.sleep(0.5)  # let reliable matching settle on both sides
         print("publishing", flush=True)

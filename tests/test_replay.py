@@ -3,15 +3,16 @@ restamping; the reference bag in bags/reference/ replays into a recorder and com
 
 from __future__ import annotations
 
+import itertools
 import struct
 import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO_ROOT, python_module, wait_for
-from test_recorder_support import decode_bag
 
+from conftest import REPO_ROOT, python_module, wait_for
 from pkm_controller.bag.reader import read_bag
+from test_recorder_support import decode_bag
 
 REFERENCE_DIR = REPO_ROOT / "bags" / "reference"
 
@@ -42,7 +43,8 @@ def test_header_detection_and_remap_parsing():
     from pkm_controller.nodes.player_node import parse_remaps, starts_with_header
 
     assert starts_with_header(schemas.full_definition("pkm_interfaces/msg/ToolSetpoint").text)
-    assert starts_with_header(schemas.full_definition("pkm_interfaces/msg/ControllerState").text)  # after constants
+    # ControllerState's Header comes after its constants.
+    assert starts_with_header(schemas.full_definition("pkm_interfaces/msg/ControllerState").text)
     assert not starts_with_header(schemas.full_definition("rcl_interfaces/msg/Log").text)
     assert parse_remaps(["/a:=/b", "c:=d"]) == {"/a": "/b", "/c": "/d"}
     with pytest.raises(errors.InputError):
@@ -60,8 +62,8 @@ def test_plan_applies_offset_selection_and_restamp_rule():
     assert all(m.log_time >= plan.first_ns for m in plan.messages)
     assert len(plan.messages) == sum(1 for m in everything if m.log_time >= first + 500_000_000)
     types = {m.channel.topic: m.channel.type_name for m in plan.messages}
-    assert plan.restamped == {t for t, ty in types.items()
-                              if ty in ("pkm_interfaces/msg/ToolSetpoint", "pkm_interfaces/msg/ToolTrajectory")}
+    commands = ("pkm_interfaces/msg/ToolSetpoint", "pkm_interfaces/msg/ToolTrajectory")
+    assert plan.restamped == {t for t, ty in types.items() if ty in commands}
     assert make_plan(bag, [], {}, 0.0, "none").restamped == frozenset()
 
 
@@ -89,9 +91,9 @@ def test_reference_bag_replays_with_its_timing_and_contents(spawn, tmp_path):
     bag = reference_bag()
     original, _ = read_bag(bag)
     # The player's own /rosout is not part of the bag's content.
+    names = sorted({m.channel.topic for m in original if m.channel.topic != "/rosout"})
     replayed_path = record_replay(spawn, tmp_path, "replayed", str(bag), "--restamp", "none", "--rate", "2",
-                                  record_topics="[" + ",".join(sorted({m.channel.topic for m in original
-                                                                       if m.channel.topic != "/rosout"})) + "]")
+                                  record_topics="[" + ",".join(names) + "]")
     replayed, _ = read_bag(replayed_path)
     decode_bag(replayed_path)  # every message decodes in rosbags
     for topic in {m.channel.topic for m in original} - {"/rosout"}:
@@ -143,9 +145,10 @@ def _holds(commands: list[tuple[float, float, float]], samples: int = 25) -> lis
     """The positions the command rests at (unchanged for `samples` periods), in order."""
     holds: list[tuple[float, ...]] = []
     run = 1
-    for previous, current in zip(commands, commands[1:]):
+    for previous, current in itertools.pairwise(commands):
         run = run + 1 if current == previous else 1
-        if run == samples and (not holds or max(abs(a - b) for a, b in zip(holds[-1], current)) > 1e-9):
+        moved = not holds or max(abs(a - b) for a, b in zip(holds[-1], current, strict=True)) > 1e-9
+        if run == samples and moved:
             holds.append(current)
     return holds
 
@@ -161,11 +164,11 @@ def test_replaying_the_setpoints_into_a_live_machine_re_runs_the_part(spawn, tmp
 
     bag = reference_bag()
     new_bag = tmp_path / "rerun.mcap"
-    machine = spawn(python_module("pkm_controller.cli.main", "up", "--bag", str(new_bag), "--run-name", "rerun"),
-                    timeout_s=120, name="machine")
+    machine = spawn(python_module("pkm_controller.cli.main", "up", "--bag", str(new_bag),
+                                  "--run-name", "rerun"), timeout_s=120, name="machine")
     assert wait_for(lambda: "machine up" in machine.output(), 60), machine.output()
-    player = spawn(python_module("pkm_controller.cli.main", "replay", str(bag), "--topics", "/pkm/tool_setpoint"),
-                   timeout_s=90, name="player")
+    player = spawn(python_module("pkm_controller.cli.main", "replay", str(bag),
+                                 "--topics", "/pkm/tool_setpoint"), timeout_s=90, name="player")
     assert wait_for(lambda: not player.running(), 80), player.output()
     assert player.popen.returncode == 0, player.output()
     time.sleep(4.0)  # the last move completes
@@ -174,8 +177,9 @@ def test_replaying_the_setpoints_into_a_live_machine_re_runs_the_part(spawn, tmp
     before, after = _joint_commands(bag), _joint_commands(new_bag)
     holds_before, holds_after = _holds(before), _holds(after)
     assert len(holds_before) >= 3
-    assert holds_after[-len(holds_before):] == pytest.approx(holds_before, abs=1e-6) or \
-        np.allclose(holds_after[-len(holds_before):], holds_before, atol=1e-6), (holds_before, holds_after)
+    # Same rest positions in the same order: the IK of the same setpoints (to float rounding).
+    assert len(holds_after) == len(holds_before), (holds_before, holds_after)
+    assert np.allclose(holds_after, holds_before, rtol=0, atol=1e-9), (holds_before, holds_after)
     plant = yaml.safe_load((REPO_ROOT / "src" / "pkm_controller" / "config" / "plant.yaml").read_text())
     tolerance = float(next(iter(plant.values()))["ros__parameters"]["following_error_limit"])
     path_before = np.array(before)

@@ -2,7 +2,8 @@
 pkm_plant:
   ros__parameters:
     machine_file: ""
-    plant_rate_hz: 1000.0         # Hz, servo step and publish rate (LinuxCNC servo period: 1 ms)
+    plant_rate_hz: 1000.0         # Hz, servo step of the model (LinuxCNC servo period: 1 ms)
+    publish_rate_hz: 500.0        # Hz, timer and /joint_states + /pkm/tool_pose rate (the model sub-steps at 1 kHz)
     command_timeout_s: 0.2        # s, stale commands -> controlled stop (0.2, not 0.1: a loaded 2-core host deschedules a Python node for ~0.1 s)
     following_error_limit: 0.01   # m, faults the axis (named); 10 mm rides out ~0.15 s stalls of a loaded host at 0.065 m/s
     position_gain: 200.0          # 1/s

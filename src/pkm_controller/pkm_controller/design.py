@@ -173,14 +173,16 @@ class _RayProblem:
 
 
 def _ray_exits(problem: _RayProblem, origins: FloatArray, directions: FloatArray,
-               rho_start: FloatArray | float, step: float, rho_max: float) -> FloatArray:
+               rho_start: FloatArray | float, step: float, rho_max: FloatArray | float) -> FloatArray:
     """First exit rho (in units of |u|) from the band along each ray c + rho u, rho >= rho_start.
 
     Assumes [0, rho_start] feasible on every ray; rays whose start point is already outside are
-    re-marched from 0. Returns rho_max where no exit is found (cannot happen inside the reach).
+    re-marched from 0. Returns rho_max (per ray or for all) where no exit is found before it: a
+    cap for rays that cannot bind.
     """
     n = len(directions)
     start = np.broadcast_to(np.asarray(rho_start, dtype=np.float64), (n,)).copy()
+    cap = np.broadcast_to(np.asarray(rho_max, dtype=np.float64), (n,))
     if np.any(start > 0.0):
         outside = problem.margin(origins, directions, start) < 0.0
         start[outside] = 0.0
@@ -192,7 +194,7 @@ def _ray_exits(problem: _RayProblem, origins: FloatArray, directions: FloatArray
     offset = 0
     while pending.size:
         steps = start[pending] + step * (offset + np.arange(1, chunk + 1))[:, None]
-        steps = np.minimum(steps, rho_max)
+        steps = np.minimum(steps, cap[pending])
         values = problem.margin(origins[pending], directions[pending], steps)
         bad = values < 0.0
         found = bad.any(axis=0)
@@ -201,10 +203,11 @@ def _ray_exits(problem: _RayProblem, origins: FloatArray, directions: FloatArray
         hi[cols] = steps[first[found], found]
         lo[cols] = np.where(first[found] > 0, steps[np.maximum(first[found] - 1, 0), found],
                             lo[cols] + step * offset)
-        at_max = steps[-1] >= rho_max
+        at_max = steps[-1] >= cap[pending]
         done = found | at_max
-        lo[pending[~found & at_max]] = rho_max
-        hi[pending[~found & at_max]] = rho_max
+        capped = pending[~found & at_max]
+        lo[capped] = cap[capped]
+        hi[capped] = cap[capped]
         pending = pending[~done]
         offset += chunk
         chunk = min(2 * chunk, 64)
@@ -264,15 +267,18 @@ class _HalfSide:
 
 
 def _half_sides(problem: _RayProblem, centers: FloatArray, rho_start: FloatArray,
-                samples_per_side: int, step: float) -> FloatArray:
+                samples_per_side: int, step: float, rho_cap: FloatArray | None = None) -> FloatArray:
     """Largest half-side (m) of squares around each of `centers` (k, 2) inside the band, over
-    4 * samples_per_side sampled rays each (corners included), in one vectorised march."""
+    4 * samples_per_side sampled rays each (corners included), in one vectorised march.
+
+    rho_cap (k,): the march of a centre stops there (its result is then min(half-side, cap))."""
     t = np.arange(4 * samples_per_side, dtype=np.float64) / samples_per_side
     directions = square_boundary_directions(t, problem.angle)
     k = len(centers)
     origins = np.repeat(centers, len(t), axis=0)
+    cap = np.full(k, 4.0 * problem.L) if rho_cap is None else rho_cap
     exits = _ray_exits(problem, origins, np.tile(directions, (k, 1)),
-                       np.repeat(rho_start, len(t)), step, 4.0 * problem.L)
+                       np.repeat(rho_start, len(t)), step, np.repeat(cap, len(t)))
     return np.asarray(exits.reshape(k, len(t)).min(axis=1))
 
 
@@ -424,7 +430,10 @@ def largest_square(L: float = 1.0, angle: float = ANGLE_B, thresholds: Threshold
         # A square of half-side r - |offset| around a trial centre lies inside the current best
         # square (Chebyshev distance in the square's frame): the march may start there.
         rho_start = np.maximum(0.0, best_half - step * chebyshev - 2.0 * march)
-        halves = _half_sides(problem, centers, rho_start, samples_per_side, march)
+        # Conversely the current square contains the trial's square shrunk by |offset|, so the
+        # trial cannot beat best + |offset|: rays that go farther cannot bind, stop them there.
+        rho_cap = best_half + step * chebyshev + 2.0 * march
+        halves = _half_sides(problem, centers, rho_start, samples_per_side, march, rho_cap)
         evaluations += len(centers)
         k = int(np.argmax(halves))
         if halves[k] > best_half + 1e-13 * L:

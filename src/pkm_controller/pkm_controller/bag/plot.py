@@ -80,7 +80,7 @@ def load_series(bag: Path) -> RunSeries:
             for connection, log_time, raw in reader.messages(connections=connections):
                 t0 = log_time if t0 is None else t0
                 t = (log_time - t0) * 1e-9
-                msg = reader.deserialize(raw, connection.msgtype)
+                msg: Any = reader.deserialize(raw, connection.msgtype)
                 topic = connection.topic
                 if topic == JOINT_COMMANDS and msg.points:
                     series.command_t.append(t)
@@ -117,9 +117,12 @@ def _workspace_corners(machine_file: str | None) -> list[tuple[float, float]] | 
         workspace = load_machine(machine_file).workspace
     except (errors.PkmError, ImportError, OSError):
         return None
+    if workspace is None:
+        return None
     c, s, h = math.cos(workspace.angle), math.sin(workspace.angle), workspace.side / 2
     cx, cy = workspace.center
-    return [(cx + u * c - v * s, cy + u * s + v * c) for u, v in ((-h, -h), (h, -h), (h, h), (-h, h), (-h, -h))]
+    square = ((-h, -h), (h, -h), (h, h), (-h, h), (-h, -h))
+    return [(cx + u * c - v * s, cy + u * s + v * c) for u, v in square]
 
 
 def _mark_events(axes: Any, events: list[tuple[float, str]]) -> None:

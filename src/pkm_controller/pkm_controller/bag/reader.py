@@ -77,10 +77,10 @@ def _decompress(compression: str, payload: bytes, size: int) -> bytes:
     if compression == "":
         return payload
     if compression == "zstd":
-        import zstandard  # type: ignore[import-not-found]
+        import zstandard
         return bytes(zstandard.ZstdDecompressor().decompress(payload, max_output_size=size))
     if compression == "lz4":
-        import lz4.frame  # type: ignore[import-not-found]
+        import lz4.frame
         return bytes(lz4.frame.decompress(payload))
     raise ValueError(f"unsupported chunk compression {compression!r}")
 

@@ -70,7 +70,7 @@ class WriterStats:
 
 def _zstd_compressor(level: int) -> Any:
     try:
-        import zstandard  # type: ignore[import-not-found]
+        import zstandard
     except ImportError as error:  # pragma: no cover - zstandard is in the lock file
         raise errors.ConfigError("the zstandard package is needed for zstd chunks") from error
     return zstandard.ZstdCompressor(level=level)

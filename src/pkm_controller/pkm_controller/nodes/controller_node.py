@@ -355,7 +355,8 @@ class ControllerNode(Node):
         # Following error in joint space (LinuxCNC: beyond the bound disables motion, names the
         # joint), against the reference that was in force when the feedback was measured: DDS
         # delivery on a loaded host lags by tens of ms, which is not the axis's error.
-        aligned = self._reference_at(self.feedback_stamp_ns)
+        aligned_ref = self._reference_at(self.feedback_stamp_ns)
+        aligned = aligned_ref[0] if aligned_ref is not None else None
         if aligned is not None and not self.fault_reason and not feedback_stale:
             for name, ref, meas in zip(topics.JOINT_NAMES, aligned, self.feedback, strict=True):
                 if abs(ref - meas) > self.following_error_limit:
@@ -392,7 +393,7 @@ class ControllerNode(Node):
             for r, m in zip(self.reference_joints, self.feedback, strict=True))
         now_ns = self._now_ns()
         stamp = conversions.ns_to_time(now_ns)
-        self._history.append((now_ns, self.reference_joints))
+        self._history.append((now_ns, (self.reference_joints, self.reference)))
         self._history_stamps.append(now_ns)
         if len(self._history) > _HISTORY:
             del self._history[:_HISTORY // 2]
@@ -402,7 +403,7 @@ class ControllerNode(Node):
         self._publish_state(stamp)
 
     def _reference_at(self, t_ns: int) -> Any:
-        """The reference joints commanded at or just before t_ns (ns), or None if unknown."""
+        """(joints m, tool pose) of the reference commanded at or just before t_ns (ns), or None."""
         index = bisect.bisect_right(self._history_stamps, t_ns) - 1
         if index < 0:
             return None
@@ -475,11 +476,16 @@ class ControllerNode(Node):
         msg.reference_positions = [float(v) for v in self.reference_joints]
         msg.reference_velocities = [float(v) for v in self.joint_velocity]
         msg.feedback_positions = [float(v) for v in self.feedback]
-        msg.error_positions = [float(r - m) for r, m in zip(self.reference_joints, self.feedback, strict=True)]
+        # Errors against the reference in force when the feedback was measured (its stamp), as
+        # ros2_control's state compares reference and feedback of one update: the DDS delivery
+        # delay of the feedback is not a tracking error.
+        aligned = self._reference_at(self.feedback_stamp_ns)
+        ref_joints, ref_tool = aligned if aligned is not None else (self.reference_joints, self.reference)
+        msg.error_positions = [float(r - m) for r, m in zip(ref_joints, self.feedback, strict=True)]
         msg.reference_tool = [float(v) for v in self.reference]
         fb = self.feedback_pose or (math.nan, math.nan, math.nan)
         msg.feedback_tool = [float(v) for v in fb]
-        msg.error_tool = [float(r - m) for r, m in zip(self.reference, fb, strict=True)]
+        msg.error_tool = [float(r - m) for r, m in zip(ref_tool, fb, strict=True)]
         msg.goal_tool = [float(v) for v in (self.goal or self.reference)]
         msg.mode, msg.status, msg.reason = self._status_and_mode()
         msg.last_command_stamp = self.last_command_stamp

@@ -45,7 +45,10 @@ class PlantNode(Node):
 
         self._plant_model = plant_model
         machine_file = declare(self, "machine_file", "", "machine YAML file; empty = the default")
-        rate = declare(self, "plant_rate_hz", 1000.0, "servo and publish rate, Hz")
+        rate = declare(self, "plant_rate_hz", 1000.0, "servo rate of the model (its integration step), Hz")
+        publish_rate = declare(self, "publish_rate_hz", 500.0,
+                               "rate of the timer that steps the model and publishes joint_states and "
+                               "tool_pose, Hz (<= plant_rate_hz; the model sub-steps at plant_rate_hz)")
         command_timeout = declare(self, "command_timeout_s", 0.1,
                                   "commands older than this bring the axes to a controlled stop, s")
         following_limit = declare(self, "following_error_limit", 0.005,
@@ -100,14 +103,13 @@ class PlantNode(Node):
         self.sim_t = 0.0
         self.last_tick_wall = 0.0
         self.skipped = False
-        self._dbg: collections.deque[Any] = collections.deque(maxlen=60)
         self.queue: collections.deque[tuple[float, Any, Any]] = collections.deque()
         self.command_t = -math.inf
         self.commands = 0
         self.last_command: Any = None
         self.held = False
         self.known_faults: tuple[Any, ...] = ()
-        self.rate_check = diagnostics.FrequencyStatus(rate, rate)
+        self.rate_check = diagnostics.FrequencyStatus(min(publish_rate, rate), min(publish_rate, rate))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         stream = conversions.qos_profile(topics.STREAM_QOS)  # lossless at the plant rate
@@ -119,9 +121,14 @@ class PlantNode(Node):
         self.updater = diagnostics.Updater(self, hardware_id=f"pkm/{self.geometry.name}/axes")
         self.updater.add("axes", self._diag_axes)
         self.updater.add("servo loop", self._diag_loop)
-        self.create_timer(self.period_s, self._tick)
+        # Measured here: a 1 kHz timer plus the controller's 500 Hz commands saturated the plant's
+        # executor on a loaded 2-core host (one command taken per tick, a growing backlog), so
+        # the timer and the publications run at publish_rate_hz and the model sub-steps at 1 kHz.
+        self.publish_period_s = 1.0 / min(publish_rate, rate)
+        self.create_timer(self.publish_period_s, self._tick)
         start = tuple(round(v, 5) for v in ik.joints)
-        self.get_logger().info(f"plant rate {rate:g} Hz, start joints {start} m")
+        self.get_logger().info(f"plant rate {rate:g} Hz (publishing at {min(publish_rate, rate):g} Hz), "
+                               f"start joints {start} m")
 
     def _now(self) -> float:
         """Model time of the last step (s since the node started, on the ROS clock)."""
@@ -214,12 +221,9 @@ class PlantNode(Node):
         # leaves the plant in real time, where the model's command timeout stops the axes.
         newest = self.queue[-1][0] if self.queue else self.command_t
         target = min(wall, max(newest, wall - self.input_wait_s))
-        applied = 0
         while self.queue and self.queue[0][0] <= target:
             self._apply(*self.queue.popleft())
-            applied += 1
         state = self._step_to(max(target, self.sim_t))
-        self._dbg.append((round(wall, 4), round(target, 4), round(self.sim_t, 4), applied, len(self.queue), round(newest, 4), tuple(round(e*1e3, 2) for e in state.following_errors)))
         if tuple(state.faults) != self.known_faults:
             new = [f for f in state.faults if f not in self.known_faults]
             self.known_faults = tuple(state.faults)

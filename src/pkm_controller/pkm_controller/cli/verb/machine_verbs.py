@@ -353,6 +353,7 @@ class DemoVerb(Verb):
         parser.add_argument("--program", default="", help="part program (default config/demo_part.ngc)")
         parser.add_argument("--timeout", type=float, default=180.0, help="seconds for the program")
         parser.add_argument("--no-plot", action="store_true", help="skip the figures")
+        parser.add_argument("--verbose", action="store_true", help="show the nodes' output")
 
     def main(self, args: argparse.Namespace) -> int:
         from pkm_controller.launcher import CONFIG_DIR, Launcher, LaunchOptions
@@ -361,7 +362,7 @@ class DemoVerb(Verb):
         program = Path(args.program) if args.program else CONFIG_DIR / "demo_part.ngc"
         if not program.is_file():
             raise errors.InputError(f"{program}: no such part program")
-        launcher = Launcher(LaunchOptions(run_name="demo", quiet=True))
+        launcher = Launcher(LaunchOptions(run_name="demo", quiet=not args.verbose))
         code, verdict = 1, "not run"
         try:
             for child in launcher.start():
@@ -475,7 +476,7 @@ def format_summary(summary: dict[str, Any]) -> str:
         "== run summary (from the bag)",
         f"duration {summary['duration_s']:.1f} s; messages: " + ", ".join(f"{k} {v}" for k, v in c.items())
         + ("" if summary["complete"] else " (bag not finalised: read by linear scan)"),
-        "tracking error (controller reference - measured, as published by the controller):",
+        "tracking error (reference in force at each feedback stamp - measured, from ControllerState):",
         f"  tool x-y: max {summary['xy_error_max'] * 1e3:.3f} mm, RMS {summary['xy_error_rms'] * 1e3:.3f} mm",
         f"  beta:     max {summary['beta_error_max'] * 1e3:.3f} mrad, RMS {summary['beta_error_rms'] * 1e3:.3f} mrad",
         f"  joints:   max {summary['joint_error_max'] * 1e3:.3f} mm",

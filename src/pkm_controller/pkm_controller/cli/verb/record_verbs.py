@@ -30,7 +30,8 @@ class RecordVerb(Verb):
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("topics", nargs="*", help="topics to record (default: the machine's topics)")
         parser.add_argument("-a", "--all", action="store_true", help="record every topic of the graph")
-        parser.add_argument("-o", "--output", default="", help="bag file (default: bags/<UTC time>_<name>.mcap)")
+        parser.add_argument("-o", "--output", default="",
+                            help="bag file (default: bags/<UTC time>_<name>.mcap)")
         parser.add_argument("-n", "--name", default="record", help="run name in the default file name")
         parser.add_argument("--flush-period", type=float, default=0.2,
                             help="flush + fsync period, s (bounds what a crash loses)")
