@@ -204,8 +204,9 @@ def measure_machine(rate: float, seconds: float, moves: int) -> dict[str, object
                 if remaining > 0:
                     time.sleep(remaining)
                 window = time.monotonic() - t0_wall
-                cpu = {c.name: 100.0 * (cpu_seconds(c.pid) - cpu0[c.name]) / window for c in launcher.children}
-                stamps = np.array([time_to_ns(m.header.stamp) * 1e-9 for _, m in list(client.history["state"])
+                cpu = {c.name: 100.0 * (cpu_seconds(c.pid) - cpu0[c.name]) / window
+                       for c in launcher.children}
+                stamps = np.array([time_to_ns(m.header.stamp) * 1e-9 for m in client.since("state", 0.0)
                                    if time_to_ns(m.header.stamp) >= t0_ns])
             finally:
                 client.close()

@@ -50,7 +50,7 @@ def max_joint_motion(client: MachineClient, since_ns: int) -> float:
     since_ns (ns, ROS time): header stamps, not receipt times, so a backlog does not count."""
     from pkm_controller.conversions import time_to_ns
 
-    samples = [m for _, m in list(client.history["joints"])
+    samples = [m for m in client.since("joints", 0.0)
                if time_to_ns(m.header.stamp) >= since_ns and all(math.isfinite(v) for v in m.position)]
     if len(samples) < 2:
         return 0.0

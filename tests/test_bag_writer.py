@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
@@ -225,6 +226,8 @@ def test_writer_is_safe_with_a_background_flush(tmp_path):
         msg = message("sensor_msgs/msg/JointState", i)
         writer.write(channel, bytes(STORE.serialize_cdr(msg, "sensor_msgs/msg/JointState")), T0 + i, T0 + i)
         expected.append(to_plain(msg))
+        if i % 300 == 299:
+            time.sleep(0.02)  # let the flush thread run while messages keep coming
     writer.close()
     assert writer.stats.flushes > 1
     assert read_with_rosbags(bag) == {"/joint_states": expected}

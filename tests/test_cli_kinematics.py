@@ -57,7 +57,15 @@ def test_not_ok_outcomes_exit_1_with_status_and_nulls(capsys):
     assert all(out[key] is None for key in MARGIN_KEYS)
     code, out = run_json(capsys, "fk", "-3", "-3", "-1.8")
     assert code == 1 and out["status"] == "unreachable" and out["x"] is None
-    code, out = run_json(capsys, "ik", "0.7", "0.7", "0")  # rho1 = -0.014 m beyond its travel
+    # A reachable pose whose rho1 lies beyond the default machine's travel (read from the file,
+    # so that a regenerated machine keeps this test meaningful).
+    from pkm_controller.machine import load_machine
+
+    limits = load_machine(None).joint_limits
+    assert limits is not None
+    x, y = 0.995, 0.3
+    assert x - math.sqrt(1 - y * y) > limits.axes[0].upper
+    code, out = run_json(capsys, "ik", repr(x), repr(y), "0")
     assert code == 1 and out["status"] == "out_of_limits" and "rho1" in out["reason"]
     code, out = run_json(capsys, "ik", "nan", "0", "0")
     assert code == 1 and out["status"] == "non_finite"

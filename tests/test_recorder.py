@@ -165,9 +165,11 @@ def test_unusable_output_path_is_an_error_at_start(spawn, tmp_path):
     assert "recording to" not in proc.output()
 
 
-def test_topics_that_appear_later_are_recorded(spawn, tmp_path):
+def test_pkm_record_picks_up_topics_that_appear_later(spawn, tmp_path):
     bag = tmp_path / "late.mcap"
-    recorder = start_recorder(spawn, bag, "-p", "topics:=[/joint_states,/pkm/tool_pose]")
+    recorder = spawn(python_module("pkm_controller.cli.main", "record", "/joint_states", "/pkm/tool_pose",
+                                   "-o", str(bag)), timeout_s=60, name="record")
+    assert wait_for(lambda: "recording to" in recorder.output(), 20), recorder.output()
     time.sleep(1.0)  # nothing publishes yet
     publisher = start_publisher(spawn, tmp_path / "sent.json", rate=100, duration=1,
                                 topics="/joint_states,/pkm/tool_pose")

@@ -165,6 +165,8 @@ def _publisher_main(argv: list[str]) -> int:
     parser.add_argument("--log", type=Path, required=True)
     parser.add_argument("--wait-subscribers", type=float, default=15.0)
     parser.add_argument("--topics", default="", help="comma-separated subset of STREAMS")
+    parser.add_argument("--history-s", type=float, default=1.0,
+                        help="publisher history of at least this many seconds of samples (0: the contract's)")
     options = parser.parse_args(argv)
 
     import rclpy
@@ -178,8 +180,17 @@ def _publisher_main(argv: list[str]) -> int:
     node = rclpy.create_node(PUBLISHER_NODE)
     qos_of = {spec.name: spec.qos for spec in topics.MACHINE_TOPICS}
     chosen = {t: STREAMS[t] for t in options.topics.split(",") if t} or STREAMS
-    publishers = {topic: node.create_publisher(get_message(type_name), topic, qos_profile(qos_of[topic]))
-                  for topic, (type_name, _) in chosen.items()}
+    # The machine's QoS (topics.py), except the history depth: a reliable keep-last writer drops
+    # samples a stalled reader has not acknowledged once its history wraps, and STREAM_QOS's 200
+    # samples (0.2 s at 1 kHz) did not ride out the 0.2-0.4 s stalls of this loaded 2-core host.
+    # The recorder is what is under test here, so each writer keeps history_s of samples.
+    def publisher_qos(topic: str, divider: int) -> Any:
+        profile = qos_profile(qos_of[topic])
+        profile.depth = max(profile.depth, int(options.history_s * options.rate / divider))
+        return profile
+
+    publishers = {topic: node.create_publisher(get_message(type_name), topic, publisher_qos(topic, divider))
+                  for topic, (type_name, divider) in chosen.items()}
     sent: dict[str, list[list[int]]] = {topic: [] for topic in chosen}
     sent["/rosout"] = []
     try:

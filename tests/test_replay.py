@@ -117,7 +117,7 @@ def test_replay_rate_selection_remap_and_restamp(spawn, tmp_path):
     out = record_replay(spawn, tmp_path, "remapped", str(bag), "--rate", "4", "--topics", topic,
                         "--remap", f"{topic}:=/replayed/setpoint", record_topics="[/replayed/setpoint]")
     replayed, _ = read_bag(out)
-    assert {m.channel.topic for m in replayed} == {"/replayed/setpoint"}
+    assert set(decode_bag(out)) == {"/replayed/setpoint"}  # and every message decodes in rosbags
     assert len(replayed) == len(setpoints)
     for before, after in zip(setpoints, replayed, strict=True):
         assert after.data[12:] == before.data[12:]  # the message itself is unchanged
@@ -174,6 +174,9 @@ def test_replaying_the_setpoints_into_a_live_machine_re_runs_the_part(spawn, tmp
     time.sleep(4.0)  # the last move completes
     assert machine.stop(grace_s=15) == 0, machine.output()
 
+    decoded = decode_bag(new_bag)  # the machine's bag opens in rosbags and every message decodes
+    assert {"/joint_states", "/pkm_controller/controller_state", "/pkm/tool_setpoint"} <= set(decoded)
+    assert len(decoded["/pkm/tool_setpoint"]) == 3
     before, after = _joint_commands(bag), _joint_commands(new_bag)
     holds_before, holds_after = _holds(before), _holds(after)
     assert len(holds_before) >= 3

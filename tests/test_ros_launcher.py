@@ -11,10 +11,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import wait_for
-from ros_client import MachineClient
 
+from conftest import wait_for
 from pkm_controller.machine import load_machine
+from ros_client import MachineClient
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -14,8 +14,7 @@ import pytest
 
 from pkm_controller import conversions
 from pkm_controller.machine import load_machine
-from ros_client import (MachineClient, max_joint_motion, now_ns, start_machine, stop_machine,
-                        wait_settled)
+from ros_client import MachineClient, max_joint_motion, now_ns, start_machine, stop_machine, wait_settled
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -96,8 +95,8 @@ def test_bad_setpoint_is_refused_and_machine_holds(machine, geometry, case):
     stamp = None
     if "age_s" in spec:
         stamp = conversions.ns_to_time(now_ns(client) - int(spec["age_s"] * 1e9))
-    stamp = client.send_setpoint(spec["x"], spec["y"], spec["beta"], frame_id=spec.get("frame_id", "pkm_base"),
-                                 stamp=stamp)
+    stamp = client.send_setpoint(spec["x"], spec["y"], spec["beta"],
+                                 frame_id=spec.get("frame_id", "pkm_base"), stamp=stamp)
     result = client.wait_result(stamp, 10.0)
     assert result.outcome == "refused", result
     assert result.status == ControllerStatus[spec["status"]], result

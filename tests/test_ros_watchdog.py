@@ -8,15 +8,16 @@ accepts the goal: the halt comes from the watchdog (defence in depth).
 
 from __future__ import annotations
 
+import itertools
 import math
 import signal
 
 import numpy as np
 import pytest
-from ros_client import MachineClient, start_machine, stop_machine
 
-from pkm_controller import kinematics, safety
+from pkm_controller import conversions, kinematics, safety
 from pkm_controller.machine import load_machine
+from ros_client import MachineClient, start_machine, stop_machine
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -75,23 +76,24 @@ def band_machine(tmp_path_factory, geometry):
 
 
 def test_crossing_the_band_slows_then_halts_before_the_hard_threshold(band_machine):
-    _, client, (start, goal, decelerate, halt) = band_machine
+    _, client, (_, goal, decelerate, halt) = band_machine
     m = client.get("commanded")
     assert math.isclose(m.halt_threshold, halt) and math.isclose(m.decelerate_threshold, decelerate)
     result = client.move(*goal, feed=0.1, timeout_s=60.0)
     assert result.outcome == "halted", result
     assert result.status == HALTED_BY_WATCHDOG
-    commanded = [msg for _, msg in client.history["commanded"]]
+    commanded = [msg for msg in client.since("commanded", 0.0)
+                 if msg.status != 7 and all(math.isfinite(v) for v in (msg.x, msg.y, msg.margin))]
     statuses = [int(msg.status) for msg in commanded]
     assert 1 in statuses, "never DECELERATE_APPROACHING"  # slowed down in the band
     # The commanded pose never went below the hard threshold (tolerance: one control period of
     # crawl at the 2 % scale floor).
-    margins = [msg.margin for msg in commanded if msg.status != 7 and math.isfinite(msg.margin)]
+    margins = [msg.margin for msg in commanded]
     assert min(margins) > halt - 0.01
     # Slower in the band than before it: speeds of the reference from consecutive commanded poses.
     speeds_out, speeds_in = [], []
-    for a, b in zip(commanded, commanded[1:], strict=False):
-        dt = (b.header.stamp.sec - a.header.stamp.sec) + (b.header.stamp.nanosec - a.header.stamp.nanosec) * 1e-9
+    for a, b in itertools.pairwise(commanded):
+        dt = (conversions.time_to_ns(b.header.stamp) - conversions.time_to_ns(a.header.stamp)) * 1e-9
         if dt <= 0:
             continue
         v = math.hypot(b.x - a.x, b.y - a.y) / dt

@@ -1,3 +1,4 @@
+# mypy: disable-error-code="no-untyped-call,attr-defined"
 """Every conversion between ROS messages and the core's plain types, and QosSpec -> QoSProfile.
 
 The nodes stay thin: they call these functions and never build messages field by field
@@ -79,7 +80,7 @@ def same_stamp(a: TimeMsg, b: TimeMsg) -> bool:
 
 def setpoint_pose(msg: object) -> Pose:
     """(x, y, beta) of a pkm_interfaces/ToolSetpoint or ToolWaypoint (m, m, rad)."""
-    return (float(msg.x), float(msg.y), float(msg.beta))  # type: ignore[attr-defined]
+    return (float(msg.x), float(msg.y), float(msg.beta))
 
 
 def make_setpoint(x: float, y: float, beta: float, *, feed: float, stamp: TimeMsg,
@@ -225,12 +226,12 @@ def margins_message(*, stamp: TimeMsg, source: str, pose: Pose, margins: object 
         setattr(msg, field, float(getattr(margins, field)) if margins is not None else nan)
     msg.margin = float(margin)
     msg.binding = binding
-    msg.lambda_min = float(thresholds.lambda_min)  # type: ignore[attr-defined]
-    msg.lambda_max = float(thresholds.lambda_max)  # type: ignore[attr-defined]
-    msg.leg3_min = float(thresholds.leg3_min)  # type: ignore[attr-defined]
-    msg.decelerate_threshold = float(watchdog.decelerate_threshold)  # type: ignore[attr-defined]
-    msg.halt_threshold = float(watchdog.halt_threshold)  # type: ignore[attr-defined]
-    msg.leaving_multiplier = float(watchdog.leaving_multiplier)  # type: ignore[attr-defined]
+    msg.lambda_min = float(thresholds.lambda_min)
+    msg.lambda_max = float(thresholds.lambda_max)
+    msg.leg3_min = float(thresholds.leg3_min)
+    msg.decelerate_threshold = float(watchdog.decelerate_threshold)
+    msg.halt_threshold = float(watchdog.halt_threshold)
+    msg.leaving_multiplier = float(watchdog.leaving_multiplier)
     msg.velocity_scale = float(velocity_scale)
     msg.status = int(status)
     msg.reason = reason
@@ -243,4 +244,4 @@ def diagnostic_level(msg_level: object) -> int:
     """DiagnosticStatus.level as an int (rclpy gives a one-byte bytes object)."""
     if isinstance(msg_level, bytes | bytearray):
         return int(msg_level[0]) if msg_level else 0
-    return int(msg_level)  # type: ignore[call-overload]
+    return int(msg_level)  # type: ignore[call-overload, no-any-return]

@@ -1,3 +1,4 @@
+# mypy: disable-error-code="no-untyped-call,attr-defined"
 """`./pkm up`: start the machine's nodes, wait until each is up, stop them all cleanly.
 
 Each node runs in its own process by default (`python -m pkm_controller.nodes.<x>_node --ros-args
@@ -183,7 +184,9 @@ class Launcher:
                 if waiting <= seen and (not recorder or self.bag_path is not None):
                     return
                 executor.spin_once(timeout_sec=0.1)
-            missing = sorted(waiting - seen) + (["pkm_recorder"] if recorder and self.bag_path is None else [])
+            missing = sorted(waiting - seen)
+            if recorder and self.bag_path is None:
+                missing.append(topics.RECORDER_NODE)
             raise errors.RosEnvironmentError(f"not up within {timeout_s:g} s: {', '.join(missing)}")
         finally:
             rclpy.try_shutdown(context=context)
@@ -191,25 +194,30 @@ class Launcher:
     # --- stop --------------------------------------------------------------------------------
 
     def stop(self, grace_s: float = 5.0) -> dict[str, int | None]:
-        """Stop every child by PID (SIGINT, SIGTERM, SIGKILL); returns the exit codes."""
-        codes: dict[str, int | None] = {}
+        """Stop every child by PID (SIGINT, then SIGTERM, then SIGKILL); returns the exit codes.
+
+        In waves, each signalled at once and waited for together (a node takes ~1 s to exit on a
+        loaded host): the controller first (the plant then stops the axes itself), then the
+        other machine nodes, the recorder last so that it records the shutdown and finalises."""
         ordered = sorted(self.children, key=lambda c: STOP_ORDER.index(c.name))
-        for child in ordered:
-            # The recorder gets longer: it finalises (indexes, summary) its bag on SIGINT.
-            first_wait = grace_s * (3 if child.name == "recorder" else 1)
+        waves = [[c for c in ordered if c.name == "controller"],
+                 [c for c in ordered if c.name not in ("controller", "recorder")],
+                 [c for c in ordered if c.name == "recorder"]]
+        for wave in waves:
+            # The recorder gets longer: it indexes and closes its bag on SIGINT.
+            first_wait = grace_s * (3 if any(c.name == "recorder" for c in wave) else 1)
             for sig, wait_s in ((signal.SIGINT, first_wait), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-                if not child.running():
+                running = [c for c in wave if c.running()]
+                if not running:
                     break
-                try:
-                    os.kill(child.pid, sig)
-                except ProcessLookupError:
-                    break
-                try:
-                    child.popen.wait(wait_s)
-                except subprocess.TimeoutExpired:
-                    continue
-            codes[child.name] = child.popen.poll()
-        return codes
+                for child in running:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(child.pid, sig)
+                deadline = time.monotonic() + wait_s
+                for child in running:
+                    with contextlib.suppress(subprocess.TimeoutExpired):
+                        child.popen.wait(max(0.0, deadline - time.monotonic()))
+        return {c.name: c.popen.poll() for c in ordered}
 
     def __enter__(self) -> Launcher:
         self.start()

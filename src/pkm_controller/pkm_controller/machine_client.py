@@ -1,3 +1,4 @@
+# mypy: disable-error-code="no-untyped-call,attr-defined"
 """A client of the running machine over DDS: send setpoints and trajectories, follow the state.
 
 Used by `./pkm move/run/watch/demo` and by the integration tests. It owns its own rclpy Context
@@ -8,6 +9,7 @@ process and never interferes with another node of the process.
 from __future__ import annotations
 
 import collections
+import contextlib
 import math
 import threading
 import time
@@ -107,10 +109,8 @@ class MachineClient:
     def close(self) -> None:
         self._rclpy.try_shutdown(context=self.context)
         self._thread.join(2.0)
-        try:
+        with contextlib.suppress(Exception):  # already gone with the context
             self.node.destroy_node()
-        except Exception:  # already gone with the context
-            pass
 
     def __enter__(self) -> MachineClient:
         return self
@@ -194,7 +194,8 @@ class MachineClient:
                           "no answer from the controller" if state is None else state.reason,
                           state, time.monotonic() - t0)
 
-    def move(self, x: float, y: float, beta: float, *, feed: float = 0.0, timeout_s: float = 30.0) -> MoveResult:
+    def move(self, x: float, y: float, beta: float, *, feed: float = 0.0,
+             timeout_s: float = 30.0) -> MoveResult:
         """Send one setpoint and wait for its outcome."""
         return self.wait_result(self.send_setpoint(x, y, beta, feed=feed), timeout_s)
 
@@ -214,7 +215,8 @@ class MachineClient:
         finally:
             self.node.destroy_client(client)
 
-    def set_parameters(self, node_name: str, values: dict[str, Any], timeout_s: float = 5.0) -> list[Any] | None:
+    def set_parameters(self, node_name: str, values: dict[str, Any],
+                       timeout_s: float = 5.0) -> list[Any] | None:
         """Set parameters of a remote node (rcl_interfaces/srv/SetParameters); the results or None."""
         from rcl_interfaces.srv import SetParameters
         from rclpy.parameter import Parameter

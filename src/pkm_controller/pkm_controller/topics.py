@@ -26,10 +26,12 @@ class QosSpec:
 
 
 # Commands must not be dropped, and a late joiner must not act on an old one: reliable, volatile.
-COMMAND_QOS = QosSpec(True, 10, False, "commands: none may be lost, none replayed to late joiners")
-# High-rate streams (500 Hz to 1 kHz): reliable so that the recorder gets every sample, deep enough
-# to ride out a scheduling hiccup of ~0.1 s.
-STREAM_QOS = QosSpec(True, 200, False, "control-rate stream: recorded losslessly, ~0.1 s of slack")
+# Depth 100: a streamed setpoint source at 50-100 Hz survives a 1 s stall of a subscriber.
+COMMAND_QOS = QosSpec(True, 100, False, "commands: none may be lost, none replayed to late joiners")
+# High-rate streams (500 Hz to 1 kHz): reliable so that the recorder gets every sample. A reliable
+# writer drops what a stalled reader has not acknowledged once its history is full; stalls of
+# 0.2-0.4 s were measured on a loaded 2-core machine, so keep 1 s of history at 1 kHz.
+STREAM_QOS = QosSpec(True, 1000, False, "control-rate stream: recorded losslessly, 1 s of slack")
 # diagnostic_updater's default: reliable, depth 10, at about 1 Hz.
 DIAGNOSTICS_QOS = QosSpec(True, 10, False, "diagnostics at ~1 Hz, as diagnostic_updater")
 # rclpy's /rosout publisher is reliable + transient local (depth 1000); a volatile reliable

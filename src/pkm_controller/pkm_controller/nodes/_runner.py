@@ -1,3 +1,4 @@
+# mypy: disable-error-code="no-untyped-call,attr-defined"
 """What every pkm node shares: the Jazzy main() pattern, parameter helpers, a look-ahead pose.
 
 Kept out of the node classes so that each node file holds one node and nothing else.
@@ -21,7 +22,7 @@ def run_node(factory: Callable[[], Any], args: Sequence[str] | None = None) -> N
 
     # rclpy's default signal handlers (SignalHandlerOptions.ALL) turn SIGINT and SIGTERM into a
     # context shutdown, which ends the spin with ExternalShutdownException.
-    rclpy.init(args=args)
+    rclpy.init(args=list(args) if args is not None else None)
     node = None
     try:
         node = factory()

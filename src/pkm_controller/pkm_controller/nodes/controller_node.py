@@ -1,3 +1,4 @@
+# mypy: disable-error-code="no-untyped-call,attr-defined"
 """IK controller node (pkm_controller): tool setpoints and trajectories -> joint commands.
 
 Every control period (control_rate_hz, default 500 Hz) it steps a trajectory.CartesianLimiter
@@ -64,9 +65,10 @@ class ControllerNode(Node):
         self.watchdog_timeout_s = declare(self, "watchdog_timeout_s", 0.5,
                                           "watchdog silence that halts motion, s")
         self.following_error_limit = declare(self, "following_error_limit", 0.05,
-                                             "reference - feedback per joint beyond which the controller faults, m")
+                                             "feedback vs the reference at its stamp, per joint, "
+                                             "beyond which the controller faults, m")
         self.arrival_feedback_tolerance = declare(self, "arrival_feedback_tolerance", 5e-5,
-                                                  "feedback within this of the reference counts as arrived, m")
+                                                  "feedback within this of the reference: arrived, m")
         self.feedback_timeout_s = declare(self, "feedback_timeout_s", 0.2,
                                           "joint_states silence that holds the machine, s")
         self.start_enabled = declare(self, "start_enabled", True, "enable motion at start")
@@ -102,11 +104,11 @@ class ControllerNode(Node):
 
         self.monitor = safety.HysteresisMonitor(self.watchdog_config)
         self.limiter: Any = None  # built from the first feedback, so that the start has no jump
-        self.reference: Pose | None = None
-        self.reference_joints: tuple[float, float, float] | None = None
+        self.reference: Any = None  # Pose (m, m, rad) once initialised
+        self.reference_joints: Any = None  # (rho1, rho2, rho3) m once initialised
         self.reference_velocity: Pose = (0.0, 0.0, 0.0)
         self.joint_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        self.goal: Pose | None = None
+        self.goal: Any = None
         self.arrived = False
         self.enabled = bool(self.start_enabled)
         self.fault_reason = ""
@@ -117,8 +119,8 @@ class ControllerNode(Node):
         self.mode = int(ControllerState.MODE_HOLD)
         self.watchdog_halt_reason = ""
         self.refusals = 0
-        self.feedback: tuple[float, float, float] | None = None
-        self.feedback_pose: Pose | None = None
+        self.feedback: Any = None  # measured joints, m
+        self.feedback_pose: Any = None  # measured pose by direct kinematics
         self.feedback_t = -math.inf
         self.watchdog_t = -math.inf
         self.watchdog_scale = 1.0
@@ -192,7 +194,7 @@ class ControllerNode(Node):
         from pkm_controller import kinematics
         fk = kinematics.direct_kinematics(self.geometry, *positions)
         self.feedback = positions
-        self.feedback_pose = tuple(fk.pose) if fk.status == kinematics.Status.OK else None  # type: ignore[assignment]
+        self.feedback_pose = fk.pose if fk.status == kinematics.Status.OK else None
         self.feedback_t = time.monotonic()
         self.feedback_stamp_ns = conversions.time_to_ns(msg.header.stamp)
 
@@ -412,7 +414,7 @@ class ControllerNode(Node):
     def _accept(self, step: Any) -> bool:
         """Check the limiter's next pose; take it as the reference, or stop on the last good one."""
         pose = tuple(step.pose)
-        verdict = self._safety.check_pose(self.geometry, *pose, watchdog=self.watchdog_config)
+        verdict = self._safety.check_pose(self.geometry, pose[0], pose[1], pose[2], self.watchdog_config)
         S = self._safety.CommandStatus
         if verdict.status != S.OK or verdict.joints is None or not self._within_limits(verdict.joints):
             # The last line of defence: never send a pose that fails the checks; stop on the last
@@ -423,10 +425,10 @@ class ControllerNode(Node):
             if not self.watchdog_halt_reason:
                 self.watchdog_halt_reason = f"next pose refused: {verdict.reason}"
             return False
-        self.reference = pose  # type: ignore[assignment]
-        self.reference_joints = tuple(verdict.joints)  # type: ignore[assignment]
-        self.reference_velocity = tuple(step.velocity)  # type: ignore[assignment]
-        self.joint_velocity = tuple(step.joint_velocities)  # type: ignore[assignment]
+        self.reference = pose
+        self.reference_joints = tuple(verdict.joints)
+        self.reference_velocity = tuple(step.velocity)
+        self.joint_velocity = tuple(step.joint_velocities)
         return True
 
     def _own_decision(self) -> Any:

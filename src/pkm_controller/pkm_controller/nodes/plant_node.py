@@ -1,3 +1,4 @@
+# mypy: disable-error-code="no-untyped-call,attr-defined"
 """Simulated plant node (pkm_plant): three prismatic servo axes plus the mechanism.
 
 A timer at plant_rate_hz (default 1 kHz) steps plant_model.PlantModel with the newest
@@ -78,7 +79,7 @@ class PlantNode(Node):
                            "drive velocity and acceleration capability / the machine's joint limits (>= 1): "
                            "the controller plans up to the joint limits, the drive needs room to correct")
         base = plant_model.PlantConfig.from_geometry(self.geometry)
-        axes = tuple(dataclasses.replace(axis, position_gain=gain, drive_lag_s=lag,
+        axes: Any = tuple(dataclasses.replace(axis, position_gain=gain, drive_lag_s=lag,
                                          max_velocity=axis.max_velocity * headroom,
                                          max_acceleration=axis.max_acceleration * headroom,
                                          encoder_resolution=resolution,
@@ -86,13 +87,14 @@ class PlantNode(Node):
                      for axis in base.axes)
         self.config = dataclasses.replace(base, axes=axes, period_s=self.period_s,
                                           command_timeout_s=command_timeout,
-                                          tool_load=tuple(float(v) for v in load), faults=self.faults)
+                                          tool_load=(float(load[0]), float(load[1]), float(load[2])),
+                                          faults=self.faults)
         centre = self.geometry.workspace.center
         ik = kinematics.inverse_kinematics(self.geometry, centre[0], centre[1], 0.0)
         if ik.status != kinematics.Status.OK or ik.joints is None:
             from pkm_controller.errors import ConfigError
             raise ConfigError(f"the workspace centre is not reachable: {ik.reason}")
-        self.model = plant_model.PlantModel(self.config, self.geometry, tuple(ik.joints))
+        self.model = plant_model.PlantModel(self.config, self.geometry, ik.joints)
         self.input_wait_s = declare(
             self, "input_wait_s", 0.5,
             "the simulation runs up to this far behind real time while it waits for commands, s")

@@ -20,6 +20,8 @@ subscriber, since volatile samples sent before matching are lost), delay_s (0.5 
 
 from __future__ import annotations
 
+# rclpy ships partial type hints (untyped Node methods, names not re-exported from rclpy).
+# mypy: disable-error-code="no-untyped-call,attr-defined"
 import struct
 import sys
 import time

@@ -19,6 +19,8 @@ Prints `recording to <path>` on stdout once the bag is open (the launcher of `./
 
 from __future__ import annotations
 
+# rclpy ships partial type hints (untyped Node methods, names not re-exported from rclpy).
+# mypy: disable-error-code="no-untyped-call,attr-defined"
 import datetime
 import os
 import signal
@@ -39,8 +41,9 @@ from pkm_controller.bag import schemas
 from pkm_controller.bag.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagWriter
 
 GRAPH_POLL_PERIOD_S = 0.5
-DRAIN_IDLE_SLEEP_S = 0.001
-"""Sleep of the drain thread when every queue was empty (s): bounds latency, costs ~1 % CPU."""
+DRAIN_IDLE_SLEEP_S = 0.005
+"""Sleep of the drain thread when every queue was empty (s): ~18 samples of backlog at the
+machine's 3.6 kHz (the reader queues hold 5000 each), ~1 % of a core when idle."""
 SUBSCRIPTION_DEPTH = 5000
 """Reader queue depth (messages): 5 s at 1 kHz, so that a descheduled drain thread loses nothing
 (a depth of 10 lost up to 2 % of a 1 kHz stream here; 1000 lost samples under a load of 9 on

@@ -1,3 +1,4 @@
+# mypy: disable-error-code="no-untyped-call,attr-defined"
 """Singularity watchdog node (pkm_watchdog).
 
 Computes the spec's margins (kinematics.margins + safety.combined_margin) on the commanded pose
@@ -31,7 +32,7 @@ class _Source:
         self.name = name
         self.monitor = monitor
         self.stale = stale
-        self.pose: Pose | None = None
+        self.pose: Any = None  # (x m, y m, beta rad) of the last input
         self.prev_pose: Pose | None = None
         self.prev_t = 0.0
         self.margin = math.nan
@@ -120,7 +121,8 @@ class WatchdogNode(Node):
                           self._safety.WatchdogStatus.INVALID_INPUT, 0.0,
                           f"direct kinematics failed: {fk.reason}")
             return
-        pose = (float(fk.pose[0]), float(fk.pose[1]), float(fk.pose[2]))
+        fk_pose: Any = fk.pose
+        pose = (float(fk_pose[0]), float(fk_pose[1]), float(fk_pose[2]))
         self._evaluate(self.measured, pose, None, msg.header.stamp, self.measured_pub)
 
     def _evaluate(self, source: _Source, pose: Pose, goal: Pose | None, stamp: Any, publisher: Any) -> None:
@@ -132,16 +134,17 @@ class WatchdogNode(Node):
         # Velocity from consecutive poses gives the look-ahead direction (approaching or leaving).
         # Header stamps, not receipt times: messages that arrive in a burst keep their spacing.
         t = conversions.time_to_ns(stamp) * 1e-9
-        velocity: Pose = (0.0, 0.0, 0.0)
+        velocity: Any = (0.0, 0.0, 0.0)
         if source.pose is not None and 0.0 < t - source.prev_t < 0.1:
             dt = t - source.prev_t
-            velocity = tuple((a - b) / dt for a, b in zip(pose, source.pose, strict=True))  # type: ignore[assignment]
+            velocity = tuple((a - b) / dt for a, b in zip(pose, source.pose, strict=True))
         source.prev_pose, source.pose, source.prev_t = source.pose, pose, t
         ahead = lookahead_pose(pose, velocity, goal, self.lookahead_s)
         m_now = kinematics.margins(self.geometry, *pose)
         m_next = kinematics.margins(self.geometry, *ahead) if ahead != pose else m_now
         thresholds = self.geometry.thresholds
-        margin_now = self._safety.combined_margin(m_now, thresholds) if m_now is not None else (-math.inf, "assembly")
+        margin_now = (self._safety.combined_margin(m_now, thresholds) if m_now is not None
+                      else (-math.inf, "assembly"))
         margin_next = (self._safety.combined_margin(m_next, thresholds)[0] if m_next is not None
                        else -math.inf)
         decision = source.monitor.update(margin_now[0], margin_next)
@@ -154,7 +157,8 @@ class WatchdogNode(Node):
             # measured state halts motion through them too.
             age = self.measured.stale.age(now)
             why = "never received" if math.isinf(age) else f"silent for {age:.3f} s"
-            status, scale, reason = int(self._safety.WatchdogStatus.STALE_INPUT), 0.0, f"joint_states {why}: halt"
+            status, scale = int(self._safety.WatchdogStatus.STALE_INPUT), 0.0
+            reason = f"joint_states {why}: halt"
         self._publish(source, publisher, stamp, status, scale, reason)
 
     def _publish(self, source: _Source, publisher: Any, stamp: Any, status: int, scale: float,

@@ -107,7 +107,8 @@ class UpVerb(Verb):
                 stop.wait(0.2)
         finally:
             codes = launcher.stop()
-            print("stopped: " + ", ".join(f"{name} (exit {code})" for name, code in codes.items()), flush=True)
+            print("stopped: " + ", ".join(f"{name} (exit {code})" for name, code in codes.items()),
+                  flush=True)
             if launcher.bag_path:
                 print(f"bag: {launcher.bag_path}")
         return 0 if stop.is_set() else 1
@@ -297,7 +298,8 @@ def render_tables(client: Any) -> Any:
     if state is not None:
         level = 2 if state.status == 10 else (1 if state.status != 0 else 0)
         controller.add_row(_MODE_NAMES.get(state.mode, str(state.mode)),
-                           Text(_STATUS_NAMES.get(state.status, str(state.status)), style=_LEVEL_STYLE[level]),
+                           Text(_STATUS_NAMES.get(state.status, str(state.status)),
+                                style=_LEVEL_STYLE[level]),
                            state.reason, ", ".join(f"{v:.4f}" for v in state.reference_tool),
                            ", ".join(f"{v:.4f}" for v in state.goal_tool), str(state.arrived))
     diag = Table(title="/diagnostics", expand=True)
@@ -399,6 +401,9 @@ class DemoVerb(Verb):
 
 # --- the run summary (from the recorded bag) ------------------------------------------------------
 
+_FLICKER_S = 0.2
+
+
 def summarise_bag(bag: str) -> dict[str, Any]:
     """Tracking error, margin minima and watchdog/controller events of a recorded run, computed
     from the bag's /pkm_controller/controller_state and /pkm/margins/* messages."""
@@ -416,7 +421,9 @@ def summarise_bag(bag: str) -> dict[str, Any]:
     xy_errors: list[float] = []
     beta_errors: list[float] = []
     joint_errors: list[float] = []
-    events: list[tuple[float, str]] = []
+    events: list[Any] = []
+    flickers: dict[str, int] = {}
+    last_change: dict[str, tuple[float, int | None, int]] = {}
     minima: dict[str, dict[str, float]] = {"commanded": {}, "measured": {}}
     last_status: dict[str, int] = {}
     last_controller: tuple[int, int, str] | None = None
@@ -433,17 +440,27 @@ def summarise_bag(bag: str) -> dict[str, Any]:
                 beta_errors.append(abs(eb))
             joint_errors.extend(abs(float(v)) for v in msg.error_positions if math.isfinite(v))
             key = (int(msg.mode), int(msg.status), msg.reason)
-            if last_controller is None or key[1] != last_controller[1]:
-                if last_controller is not None or key[1] != 0:
-                    events.append((t, f"controller: {_STATUS_NAMES.get(key[1], key[1])} "
-                                      f"(mode {_MODE_NAMES.get(key[0], key[0])}){': ' + key[2] if key[2] else ''}"))
+            changed = last_controller is None or key[1] != last_controller[1]
+            if changed and (last_controller is not None or key[1] != 0):
+                why = f": {key[2]}" if key[2] else ""
+                events.append((t, f"controller: {_STATUS_NAMES.get(key[1], key[1])} "
+                                  f"(mode {_MODE_NAMES.get(key[0], key[0])}){why}"))
             last_controller = key
             continue
         source = msg.source or topic.rsplit("/", 1)[-1]
         status = int(msg.status)
-        if last_status.get(source) != status:
-            if source in last_status or status != 0:
+        previous = last_status.get(source)
+        if previous != status:
+            last = last_change.get(source)
+            if last is not None and t - last[0] < _FLICKER_S and status == last[1]:
+                # A change undone within _FLICKER_S (the measured margin dithering at a
+                # threshold): counted, not listed.
+                events[last[2]] = None
+                flickers[source] = flickers.get(source, 0) + 1
+                last_change.pop(source)
+            elif previous is not None or status != 0:
                 events.append((t, f"watchdog {source}: {_WATCHDOG_NAMES.get(status, status)}: {msg.reason}"))
+                last_change[source] = (t, previous, len(events) - 1)
             last_status[source] = status
         if status in (7, -1):  # stale or invalid: no margins to take the minimum of
             continue
@@ -465,7 +482,7 @@ def summarise_bag(bag: str) -> dict[str, Any]:
         "xy_error_max": max(xy_errors, default=math.nan), "xy_error_rms": rms(xy_errors),
         "beta_error_max": max(beta_errors, default=math.nan), "beta_error_rms": rms(beta_errors),
         "joint_error_max": max(joint_errors, default=math.nan),
-        "minima": minima, "events": events,
+        "minima": minima, "events": [e for e in events if e is not None], "flickers": flickers,
     }
 
 
@@ -478,7 +495,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         + ("" if summary["complete"] else " (bag not finalised: read by linear scan)"),
         "tracking error (reference in force at each feedback stamp - measured, from ControllerState):",
         f"  tool x-y: max {summary['xy_error_max'] * 1e3:.3f} mm, RMS {summary['xy_error_rms'] * 1e3:.3f} mm",
-        f"  beta:     max {summary['beta_error_max'] * 1e3:.3f} mrad, RMS {summary['beta_error_rms'] * 1e3:.3f} mrad",
+        f"  beta:     max {summary['beta_error_max'] * 1e3:.3f} mrad, "
+        f"RMS {summary['beta_error_rms'] * 1e3:.3f} mrad",
         f"  joints:   max {summary['joint_error_max'] * 1e3:.3f} mm",
         "margins over the run (dimensionless; lambda band [1/3, 3], leg-3 threshold 0.2):",
     ]
@@ -493,4 +511,7 @@ def format_summary(summary: dict[str, Any]) -> str:
     lines.append(f"events ({len(events)}):" if events else "events: none")
     for t, text in events:
         lines.append(f"  t = {t:7.3f} s  {text}")
+    for source, count in summary.get("flickers", {}).items():
+        lines.append(f"  watchdog {source}: {count} status change(s) undone within {_FLICKER_S:g} s "
+                     "(dithering at a threshold), not listed")
     return "\n".join(lines)
