@@ -239,9 +239,6 @@ class ControllerNode(Node):
         if self.feedback is None or self.feedback_pose is None:
             response.success, response.message = False, "no valid feedback: cannot reset"
             return response
-        if self.plant_fault_active():
-            response.success, response.message = False, "plant still faulted: reset the plant first"
-            return response
         self.fault_reason = ""
         self.monitor.reset()
         self.limiter.reset(self.feedback_pose)
@@ -249,9 +246,6 @@ class ControllerNode(Node):
         self.goal = self.feedback_pose
         response.success, response.message = True, "faults cleared; holding at the measured pose"
         return response
-
-    def plant_fault_active(self) -> bool:
-        return False  # the plant's own reset service clears its latch; its diagnostics say so
 
     # --- the control period ------------------------------------------------------------------
 

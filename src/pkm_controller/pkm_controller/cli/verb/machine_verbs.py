@@ -186,6 +186,9 @@ class RunVerb(Verb):
 
         if not Path(args.file).is_file():
             raise errors.InputError(f"{args.file}: no such file")
+        # Parse once before touching ROS, so that a bad line is reported at once (naming it);
+        # the second parse below starts from the machine's actual pose.
+        load_part_program(args.file)
         client = _client("pkm_run")
         try:
             _wait_machine(client, 10.0)
