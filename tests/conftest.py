@@ -42,8 +42,11 @@ class ManagedProcess:
         self.argv = list(argv)
         self.log_path = log_path
         self._log = open(log_path, "wb")  # noqa: SIM115 - closed in stop()
-        # `timeout` bounds the process even if this test process dies without cleaning up.
-        full = ["timeout", "--signal=INT", "--kill-after=5", str(int(timeout_s)), *self.argv]
+        # `timeout` bounds the process even if this test process dies without cleaning up. Its
+        # --kill-after also runs when timeout itself is signalled (stop() signals the group), so
+        # it must leave room for a graceful shutdown of a launcher and its bag (several seconds
+        # on a loaded 2-core machine).
+        full = ["timeout", "--signal=INT", "--kill-after=20", str(int(timeout_s)), *self.argv]
         self.popen = subprocess.Popen(
             full, stdout=self._log, stderr=subprocess.STDOUT, cwd=cwd,
             env=env if env is not None else os.environ.copy(), start_new_session=True,

@@ -9,7 +9,6 @@ import argparse
 import math
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -87,9 +86,11 @@ class UpVerb(Verb):
         options = LaunchOptions(machine_file=args.machine, only=args.only,
                                 single_process=args.single_process, record=not args.no_record,
                                 run_name=args.run_name, bag_path=args.bag)
-        stop = threading.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: stop.set())
+        # The handler only records the signal: anything that takes a lock (threading.Event.set)
+        # can deadlock when the signal lands while the main thread holds that lock. SIGTERM is
+        # turned into the same clean stop as Ctrl-C.
+        stop_signals: list[int] = []
+        signal.signal(signal.SIGTERM, lambda signum, _frame: stop_signals.append(signum))
         launcher = Launcher(options)
         try:
             for child in launcher.start():
@@ -97,21 +98,24 @@ class UpVerb(Verb):
             launcher.wait_ready(args.ready_timeout)
             print("machine up" + (f"; recording to {launcher.bag_path}" if launcher.bag_path else "")
                   + "; Ctrl-C to stop", flush=True)
-            while not stop.is_set():
+            signal.signal(signal.SIGINT, lambda signum, _frame: stop_signals.append(signum))
+            while not stop_signals:
                 dead = [c for c in launcher.children if not c.running()]
                 if dead:
                     for child in dead:
                         print(f"{child.name} (pid {child.pid}) exited with code {child.popen.returncode}",
                               file=sys.stderr)
                     break
-                stop.wait(0.2)
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            stop_signals.append(signal.SIGINT)  # Ctrl-C before the machine was up
         finally:
             codes = launcher.stop()
             print("stopped: " + ", ".join(f"{name} (exit {code})" for name, code in codes.items()),
                   flush=True)
             if launcher.bag_path:
                 print(f"bag: {launcher.bag_path}")
-        return 0 if stop.is_set() else 1
+        return 0 if stop_signals else 1
 
 
 # --- move, run -----------------------------------------------------------------------------------
