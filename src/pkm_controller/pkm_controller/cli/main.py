@@ -65,7 +65,7 @@ def build_parser(verbs: Sequence[Verb]) -> argparse.ArgumentParser:
             sub = groups[group].add_parser(name, help=verb.help, description=verb.description or verb.help)
         verb.add_arguments(sub)
         sub.set_defaults(_verb=verb)
-    for group, group_parser in group_parsers.items():
+    for group_parser in group_parsers.values():
         group_parser.set_defaults(_group_parser=group_parser)
     return parser
 
