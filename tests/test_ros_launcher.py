@@ -75,3 +75,19 @@ def test_only_subsets_make_one_machine(spawn):
         proc.popen.wait(30)
         assert proc.popen.returncode == 0, proc.output()
     assert not [name for name, pid in pids.items() if _alive(pid)]
+
+
+def test_single_process_machine_moves_and_stops_cleanly(spawn):
+    up = spawn([*UP, "--single-process", "--no-record"], timeout_s=90, name="up-single")
+    assert wait_for(lambda: "machine up" in up.output() or not up.running(), 45.0), up.output()
+    pids = _pids(up.output())
+    assert set(pids) == {"machine"}, up.output()  # controller, watchdog and plant in one process
+    ws = load_machine(None).workspace
+    with MachineClient("single_process_client") as client:
+        assert client.wait_ready(15.0)
+        result = client.move(ws.center[0], ws.center[1] + 0.1 * ws.side, 0.0, feed=0.1, timeout_s=30.0)
+    assert result.outcome == "arrived", result
+    up.send_signal(signal.SIGINT)
+    up.popen.wait(40)
+    assert up.popen.returncode == 0, up.output()
+    assert not _alive(pids["machine"])

@@ -165,3 +165,45 @@ def test_killing_the_controller_brings_the_plant_to_a_controlled_stop(machine, g
     assert max(decel) <= axis_accel * 1.5 * 1.1
     assert client.wait_for(lambda: (d := client.diagnostic("pkm_plant: axes")) is not None
                            and "stale" in d.message, 3.0)
+
+
+def test_streamed_trajectory_visits_its_waypoints_in_order(machine, geometry):
+    """A ToolTrajectory of timed waypoints is executed in order, not before each waypoint's
+    time_from_start, and ends at its last point (measured)."""
+    _, client = machine
+    assert wait_settled(client)
+    beta_hi = 0.4 * geometry.beta_range[1]
+    points = [(0.0, *_inside(geometry, 0.3, 0.3), 0.0, 0.1),
+              (2.0, *_inside(geometry, -0.3, 0.3), beta_hi, 0.1),
+              (3.0, *_inside(geometry, -0.3, -0.3), 0.0, 0.1)]
+    t_send = time.monotonic()
+    stamp = client.send_trajectory(points)
+    result = client.wait_result(stamp, 40.0)
+    assert result.outcome == "arrived", result
+    states = client.since("state", t_send)
+    reached: list[float] = []
+    for t_wp, x, y, beta, _feed in points:
+        hit = next((i for i, s in enumerate(states)
+                    if abs(s.reference_tool[0] - x) < 1e-6 and abs(s.reference_tool[1] - y) < 1e-6
+                    and abs(s.reference_tool[2] - beta) < 1e-6), None)
+        assert hit is not None, f"reference never reached waypoint at t={t_wp}"
+        stamp_s = states[hit].header.stamp.sec + 1e-9 * states[hit].header.stamp.nanosec
+        reached.append(stamp_s - (stamp.sec + 1e-9 * stamp.nanosec))
+    assert reached == sorted(reached), reached
+    for (t_wp, *_), t_reached in zip(points, reached, strict=True):
+        assert t_reached >= t_wp - 0.01, (t_wp, t_reached)
+    fb = result.state.feedback_tool
+    x_end, y_end, beta_end = points[-1][1:4]
+    assert abs(fb[0] - x_end) < 1e-4 and abs(fb[1] - y_end) < 1e-4 and abs(fb[2] - beta_end) < 1e-3
+
+
+def test_watch_once_shows_margins_joints_and_diagnostics(machine):
+    import os
+
+    # rich sizes the table to the terminal; a wide one keeps every column unabridged.
+    env = {**os.environ, "COLUMNS": "200"}
+    proc = subprocess.run([sys.executable, "-m", "pkm_controller.cli.main", "watch", "--once",
+                           "--wait", "2.5"], capture_output=True, text=True, timeout=60, env=env)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for word in ("rho1", "rho3", "lambda_1", "m_b", "pkm_watchdog", "pkm_plant"):
+        assert word in proc.stdout, (word, proc.stdout)
