@@ -401,6 +401,25 @@ def _limit_reasons(geometry: Geometry, joints: tuple[float, float, float]) -> li
     return reasons
 
 
+def _leg3_frame(geometry: Geometry, x: float, y: float) -> tuple[float, float, float, float]:
+    """(d_j, d_n, cos psi, sin psi): P - C along j and n (m), for the scalar leg-3 formulas."""
+    cos_psi = math.cos(geometry.psi)
+    sin_psi = math.sin(geometry.psi)
+    dx = x - geometry.center[0]
+    dy = y - geometry.center[1]
+    return dx * cos_psi + dy * sin_psi, dy * cos_psi - dx * sin_psi, cos_psi, sin_psi
+
+
+def _leg3_height2(L1: float, L2: float, d_j: float, d_n: float, beta: float
+                  ) -> tuple[float, float, float, float]:
+    """(q, h^2, cos beta, sin beta) of the spec: q = d_n + L1 (1 - cos beta) (m),
+    h^2 = L2^2 - d_j^2 - q^2 (m^2; negative where leg 3 does not assemble)."""
+    cos_b = math.cos(beta)
+    sin_b = math.sin(beta)
+    q = d_n + L1 * (1.0 - cos_b)
+    return q, L2 * L2 - d_j * d_j - q * q, cos_b, sin_b
+
+
 def _ik_core(geometry: Geometry, x: float, y: float, beta: float
              ) -> tuple[Status, str, tuple[float, float, float] | None, Margins | None]:
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(beta)):
@@ -416,16 +435,8 @@ def _ik_core(geometry: Geometry, x: float, y: float, beta: float
     rho2 = y - s2
     L1 = geometry.L1
     L2 = geometry.L2
-    cos_psi = math.cos(geometry.psi)
-    sin_psi = math.sin(geometry.psi)
-    dx = x - geometry.center[0]
-    dy = y - geometry.center[1]
-    d_j = dx * cos_psi + dy * sin_psi
-    d_n = dy * cos_psi - dx * sin_psi
-    cos_b = math.cos(beta)
-    sin_b = math.sin(beta)
-    q = d_n + L1 * (1.0 - cos_b)
-    h2 = L2 * L2 - d_j * d_j - q * q
+    d_j, d_n, _, _ = _leg3_frame(geometry, x, y)
+    q, h2, cos_b, sin_b = _leg3_height2(L1, L2, d_j, d_n, beta)
     if h2 < 0.0:
         return (Status.UNREACHABLE,
                 f"leg 3 does not assemble at (x, y, beta) = ({x:.6g}, {y:.6g}, {beta:.6g}): "
@@ -513,12 +524,7 @@ def direct_kinematics(geometry: Geometry, rho1: float, rho2: float, rho3: float)
                         f"{s1:.3g} m, (p - a2).e2 = {s2:.3g} m", None, None)
     L1 = geometry.L1
     L2 = geometry.L2
-    cos_psi = math.cos(geometry.psi)
-    sin_psi = math.sin(geometry.psi)
-    dx = x - geometry.center[0]
-    dy = y - geometry.center[1]
-    d_j = dx * cos_psi + dy * sin_psi
-    d_n = dy * cos_psi - dx * sin_psi
+    d_j, d_n, _, _ = _leg3_frame(geometry, x, y)
     a = -2.0 * L1 * (d_n + L1)
     b = 2.0 * L1 * rho3
     c = L2 * L2 - d_j * d_j - (d_n + L1) ** 2 - L1 * L1 - rho3 * rho3
@@ -604,16 +610,8 @@ def jacobians(geometry: Geometry, x: float, y: float, beta: float) -> Jacobians 
         return None
     L1 = geometry.L1
     L2 = geometry.L2
-    cos_psi = math.cos(geometry.psi)
-    sin_psi = math.sin(geometry.psi)
-    dx = x - geometry.center[0]
-    dy = y - geometry.center[1]
-    d_j = dx * cos_psi + dy * sin_psi
-    d_n = dy * cos_psi - dx * sin_psi
-    cos_b = math.cos(beta)
-    sin_b = math.sin(beta)
-    q = d_n + L1 * (1.0 - cos_b)
-    h2 = L2 * L2 - d_j * d_j - q * q
+    d_j, d_n, cos_psi, sin_psi = _leg3_frame(geometry, x, y)
+    q, h2, cos_b, sin_b = _leg3_height2(L1, L2, d_j, d_n, beta)
     if h2 < 0.0:
         return None
     h = math.sqrt(h2)
