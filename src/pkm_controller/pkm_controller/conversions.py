@@ -18,6 +18,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pkm_controller import topics
+from pkm_controller.bag.qos import QosProfileData
 
 Pose = tuple[float, float, float]
 Triple = tuple[float, float, float]
@@ -36,6 +37,18 @@ def qos_profile(spec: topics.QosSpec) -> QoSProfile:
         depth=spec.depth,
         reliability=ReliabilityPolicy.RELIABLE if spec.reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.transient_local
+                    else DurabilityPolicy.VOLATILE),
+    )
+
+
+def qos_from_profile_data(data: QosProfileData) -> QoSProfile:
+    """The rclpy QoSProfile of a recorded (or requested) rosbag2 QoS profile: keep-last of its
+    depth; best effort only where the profile says so; transient local only where it says so."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=data.depth,
+        reliability=(ReliabilityPolicy.BEST_EFFORT if data.reliability == "best_effort"
+                     else ReliabilityPolicy.RELIABLE),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if data.durability == "transient_local"
                     else DurabilityPolicy.VOLATILE),
     )
 

@@ -31,9 +31,8 @@ from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from pkm_controller import errors, topics
+from pkm_controller import conversions, errors, topics
 from pkm_controller.bag import qos as bag_qos
 from pkm_controller.bag import schemas
 from pkm_controller.bag.reader import RawMessage, read_bag
@@ -114,14 +113,6 @@ def make_plan(bag: Path, selected: list[str], remaps: dict[str, str], start_offs
     return PlayPlan(messages, start_ns, {t: remaps.get(t, t) for t in channels}, restamped)
 
 
-def _qos(data: bag_qos.QosProfileData) -> QoSProfile:
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=data.depth,
-        reliability=(ReliabilityPolicy.BEST_EFFORT if data.reliability == "best_effort"
-                     else ReliabilityPolicy.RELIABLE),
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if data.durability == "transient_local"
-                    else DurabilityPolicy.VOLATILE),
-    )
 
 
 class PlayerNode(Node):
@@ -165,7 +156,7 @@ class PlayerNode(Node):
             qos = bag_qos.offer_for_replay(offered, max(depth_of.get(topic, 0), REPLAY_DEPTH))
             out = self.plan.out_topic[topic]
             self._publishers_by_topic[topic] = self.create_publisher(
-                schemas.message_class(channel.type_name), out, _qos(qos))
+                schemas.message_class(channel.type_name), out, conversions.qos_from_profile_data(qos))
             self.get_logger().info(
                 f"playing {topic} -> {out} [{channel.type_name}] {qos.reliability}/{qos.durability}"
                 + (" (restamped)" if topic in self.plan.restamped else ""))

@@ -33,9 +33,8 @@ from typing import Any
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from pkm_controller import errors, topics
+from pkm_controller import conversions, errors, topics
 from pkm_controller.bag import qos as bag_qos
 from pkm_controller.bag import schemas
 from pkm_controller.bag.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagWriter
@@ -65,14 +64,6 @@ def default_bag_path(run_name: str, now: datetime.datetime | None = None) -> Pat
     return repository_root() / "bags" / f"{stamp}_{safe}.mcap"
 
 
-def _qos_profile(data: bag_qos.QosProfileData) -> QoSProfile:
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=data.depth,
-        reliability=(ReliabilityPolicy.RELIABLE if data.reliability == "reliable"
-                     else ReliabilityPolicy.BEST_EFFORT),
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if data.durability == "transient_local"
-                    else DurabilityPolicy.VOLATILE),
-    )
 
 
 def _hash_text(type_hash: Any) -> str:
@@ -227,7 +218,7 @@ class RecorderNode(Node):
         message_type = schemas.message_class(type_name)
         request = bag_qos.request_for_offers(offered, SUBSCRIPTION_DEPTH)
         subscription = self.create_subscription(
-            message_type, topic, _never_called, _qos_profile(request), raw=True,
+            message_type, topic, _never_called, conversions.qos_from_profile_data(request), raw=True,
             callback_group=self._drain_group)
         self._recording[topic] = subscription
         self._drain_targets = (*self._drain_targets, (subscription, channel_id))
