@@ -123,6 +123,14 @@ def test_sigterm_finalises_an_indexed_bag_with_rosbag2_metadata(spawn, tmp_path)
         if json_file.exists():  # common_interfaces: the hash rosidl generated for the type
             hashes = json.loads(json_file.read_text())["type_hashes"]
             assert channel.metadata["topic_type_hash"] == hashes[0]["hash_string"]
+    # A second, schema-only client (as Foxglove): every message of every machine type decodes
+    # from the bag's embedded ros2msg definitions to the same values as rosbags gives.
+    from test_bag_foreign_decoder import decode_with_embedded_schemas
+    from test_recorder_support import decode_bag
+
+    by_schema = decode_with_embedded_schemas(bag)
+    by_rosbags = {topic: [plain for _t, _p, plain in msgs] for topic, msgs in decode_bag(bag).items()}
+    assert by_schema == by_rosbags
 
 
 def test_sigkill_then_repair_keeps_all_but_the_last_second(spawn, tmp_path):
