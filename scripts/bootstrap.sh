@@ -46,8 +46,12 @@ if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$VENV/.pkm-lock" 2>/dev/null)" != "$
     echo "bootstrap: set PKM_PYTHON to a python3.11 interpreter." >&2
     exit 2
   fi
-  work "creating $VENV and installing requirements.lock (first run: about a minute)"
-  [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
+  if [ -x "$VENV/bin/python" ]; then
+    work "requirements.lock changed: updating $VENV"
+  else
+    work "creating $VENV and installing requirements.lock (first run: one to two minutes)"
+    "$PY" -m venv "$VENV"
+  fi
   "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r "$ROOT/requirements.lock" \
     2> >(grep -v "^WARNING: Location" >&2)
   echo "$lock_hash" > "$VENV/.pkm-lock"
