@@ -145,28 +145,6 @@ def test_plant_fault_stops_motion_and_is_reported(machine, geometry):
     assert back.outcome == "arrived", back
 
 
-def test_killing_the_controller_brings_the_plant_to_a_controlled_stop(machine, geometry):
-    procs, client = machine
-    x, y = _inside(geometry, 0.8, 0.8)
-    client.send_setpoint(x, y, 0.0, feed=0.2)
-    assert client.wait_for(lambda: max(abs(v) for v in client.get("joints").velocity) > 0.05, 10.0)
-    procs["controller"].send_signal(signal.SIGKILL)
-    t_kill = time.monotonic()
-    # Within the plant's command timeout plus the braking time the axes are at rest, and they
-    # decelerated (no velocity jump to zero between two samples).
-    assert client.wait_for(lambda: max(abs(v) for v in client.get("joints").velocity) < 1e-6, 5.0)
-    samples = client.since("joints", t_kill)
-    speeds = [max(abs(v) for v in m.velocity) for m in samples]
-    dts = [(conversions.time_to_ns(b.header.stamp) - conversions.time_to_ns(a.header.stamp)) * 1e-9
-           for a, b in itertools.pairwise(samples)]
-    decel = [abs(s1 - s0) / dt for s0, s1, dt in zip(speeds, speeds[1:], dts, strict=False) if dt > 0]
-    # The plant's drives brake at up to drive_headroom (1.5, plant.yaml) x the joint limit.
-    axis_accel = max(a.acceleration for a in geometry.joint_limits.axes)
-    assert max(decel) <= axis_accel * 1.5 * 1.1
-    assert client.wait_for(lambda: (d := client.diagnostic("pkm_plant: axes")) is not None
-                           and "stale" in d.message, 3.0)
-
-
 def test_streamed_trajectory_visits_its_waypoints_in_order(machine, geometry):
     """A ToolTrajectory of timed waypoints is executed in order, not before each waypoint's
     time_from_start, and ends at its last point (measured)."""
@@ -207,3 +185,26 @@ def test_watch_once_shows_margins_joints_and_diagnostics(machine):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     for word in ("rho1", "rho3", "lambda_1", "m_b", "pkm_watchdog", "pkm_plant"):
         assert word in proc.stdout, (word, proc.stdout)
+
+
+# Kept last in this module: it kills the module's controller.
+def test_killing_the_controller_brings_the_plant_to_a_controlled_stop(machine, geometry):
+    procs, client = machine
+    x, y = _inside(geometry, 0.8, 0.8)
+    client.send_setpoint(x, y, 0.0, feed=0.2)
+    assert client.wait_for(lambda: max(abs(v) for v in client.get("joints").velocity) > 0.05, 10.0)
+    procs["controller"].send_signal(signal.SIGKILL)
+    t_kill = time.monotonic()
+    # Within the plant's command timeout plus the braking time the axes are at rest, and they
+    # decelerated (no velocity jump to zero between two samples).
+    assert client.wait_for(lambda: max(abs(v) for v in client.get("joints").velocity) < 1e-6, 5.0)
+    samples = client.since("joints", t_kill)
+    speeds = [max(abs(v) for v in m.velocity) for m in samples]
+    dts = [(conversions.time_to_ns(b.header.stamp) - conversions.time_to_ns(a.header.stamp)) * 1e-9
+           for a, b in itertools.pairwise(samples)]
+    decel = [abs(s1 - s0) / dt for s0, s1, dt in zip(speeds, speeds[1:], dts, strict=False) if dt > 0]
+    # The plant's drives brake at up to drive_headroom (1.5, plant.yaml) x the joint limit.
+    axis_accel = max(a.acceleration for a in geometry.joint_limits.axes)
+    assert max(decel) <= axis_accel * 1.5 * 1.1
+    assert client.wait_for(lambda: (d := client.diagnostic("pkm_plant: axes")) is not None
+                           and "stale" in d.message, 3.0)
