@@ -147,7 +147,8 @@ def test_plant_fault_stops_motion_and_is_reported(machine, geometry):
 
 def test_streamed_trajectory_visits_its_waypoints_in_order(machine, geometry):
     """A ToolTrajectory of timed waypoints is executed in order, not before each waypoint's
-    time_from_start, and ends at its last point (measured)."""
+    time_from_start, and ends at its last point (measured). Intermediate waypoints are passed
+    within the controller's blend tolerance (0.5 mm, config/controller.yaml), the last exactly."""
     _, client = machine
     assert wait_settled(client)
     beta_hi = 0.4 * geometry.beta_range[1]
@@ -160,10 +161,12 @@ def test_streamed_trajectory_visits_its_waypoints_in_order(machine, geometry):
     assert result.outcome == "arrived", result
     states = client.since("state", t_send)
     reached: list[float] = []
-    for t_wp, x, y, beta, _feed in points:
+    blend = 5e-4 + 1e-6
+    for index, (t_wp, x, y, beta, _feed) in enumerate(points):
+        tol = 1e-6 if index == len(points) - 1 else blend
         hit = next((i for i, s in enumerate(states)
-                    if abs(s.reference_tool[0] - x) < 1e-6 and abs(s.reference_tool[1] - y) < 1e-6
-                    and abs(s.reference_tool[2] - beta) < 1e-6), None)
+                    if math.dist(s.reference_tool[:2], (x, y)) < tol
+                    and abs(s.reference_tool[2] - beta) < tol), None)
         assert hit is not None, f"reference never reached waypoint at t={t_wp}"
         stamp_s = states[hit].header.stamp.sec + 1e-9 * states[hit].header.stamp.nanosec
         reached.append(stamp_s - (stamp.sec + 1e-9 * stamp.nanosec))

@@ -16,6 +16,7 @@ pkm_controller:
     max_beta_rate: 1.0            # rad/s
     max_beta_accel: 5.0           # rad/s^2
     arrival_tolerance: 1.0e-6     # m or rad
+    blend_tolerance: 5.0e-4       # m; a streamed trajectory blends through intermediate waypoints within this (G64-like); 0 = exact stop at each (G61)
     decelerate_threshold: 0.15    # combined margin, dimensionless
     halt_threshold: 0.03
     leaving_multiplier: 1.5

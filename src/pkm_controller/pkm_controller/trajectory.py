@@ -25,10 +25,15 @@ How a move is shaped (the choices, written down):
   stop): the tracker never exceeds max_accel, so a halt stops within v^2 / (2 max_accel).
 - Every returned pose has valid IK within travel; if IK of the next pose fails, the reference
   stays where it is (velocity 0), the goal is dropped, and the step reports why.
-- Paths (set_path) are executed waypoint by waypoint with an exact stop at each (as LinuxCNC's
-  G61); waypoint i is not reached earlier than its time_from_start_s (the departure toward it is
-  delayed by the estimated duration of the move), and after arriving the reference waits for
-  the waypoint's dwell_s.
+- Paths (set_path) are executed waypoint by waypoint. With blend_tolerance = 0 (the default)
+  there is an exact stop at each (as LinuxCNC's G61). With blend_tolerance > 0 (as G64 P) the goal
+  switches to the next waypoint as soon as the reference is within blend_tolerance (scaled
+  metric, m) of the current one, provided that waypoint has no dwell and the next one may depart
+  (below); the tracker then turns the velocity toward the new goal within the acceleration bounds,
+  so the corner is rounded instead of stopped at, and a dense stream of waypoints runs without
+  stop-and-go. The last waypoint is always reached exactly. Waypoint i is not reached earlier than
+  its time_from_start_s (the departure toward it is delayed by the estimated duration of the
+  move), and after arriving the reference waits for the waypoint's dwell_s.
 """
 
 from __future__ import annotations
@@ -69,6 +74,8 @@ class LimiterConfig:
     it. default_feed: feed used when a goal gives 0 (m/s). max_accel: path acceleration bound
     (m/s^2). max_beta_rate (rad/s), max_beta_accel (rad/s^2): bounds on beta.
     arrival_tolerance: distance to the goal (m, or rad for beta) counted as arrived.
+    blend_tolerance: distance (m, scaled metric) to an intermediate path waypoint at which the
+    path moves on to the next one without stopping (G64-like corner blending); 0 = exact stop.
     """
 
     period_s: float = 0.002
@@ -78,6 +85,7 @@ class LimiterConfig:
     max_beta_rate: float = 1.0
     max_beta_accel: float = 5.0
     arrival_tolerance: float = 1e-6
+    blend_tolerance: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("period_s", "max_feed", "default_feed", "max_accel", "max_beta_rate",
@@ -85,6 +93,9 @@ class LimiterConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
                 raise errors.ConfigError(f"limiter {name} must be a finite number > 0, got {value!r}")
+        if not (math.isfinite(self.blend_tolerance) and self.blend_tolerance >= 0.0):
+            raise errors.ConfigError(
+                f"limiter blend_tolerance must be a finite number >= 0, got {self.blend_tolerance!r}")
         if self.default_feed > self.max_feed:
             raise errors.ConfigError(
                 f"limiter default_feed {self.default_feed} m/s exceeds max_feed {self.max_feed} m/s")
@@ -192,7 +203,8 @@ class CartesianLimiter:
         self._status, self._reason = CommandStatus.OK, "ok"
 
     def set_path(self, waypoints: Sequence[Waypoint]) -> None:
-        """Execute waypoints in order (exact stop at each), replacing the current move; raises
+        """Execute waypoints in order (exact stop at each, or blended within
+        config.blend_tolerance), replacing the current move; raises
         InputError on an empty path or non-finite values."""
         if not waypoints:
             raise errors.InputError("empty path")
@@ -411,6 +423,7 @@ class CartesianLimiter:
             at_goal = (self._pose[0], self._pose[1], self._pose[2]) == self._goal or (
                 self._distance_to(self._goal) <= cfg.arrival_tolerance)
             if not (at_goal and self._vel == [0.0, 0.0, 0.0]):
+                self._blend_to_next(w)
                 return
             if self._dwell_until is None:
                 self._dwell_until = self._t - cfg.period_s + w.dwell_s
@@ -424,6 +437,21 @@ class CartesianLimiter:
                 return
             self._path_index += 1
             self._goal = None
+
+    def _blend_to_next(self, current: Waypoint) -> None:
+        """G64-like blending: move on to the next waypoint while still approaching `current`
+        once within blend_tolerance of it (no dwell at it, and the next one may depart)."""
+        cfg = self.config
+        last = self._path_index >= len(self._path) - 1
+        if cfg.blend_tolerance <= 0.0 or last or current.dwell_s > 0.0 or self._goal is None:
+            return
+        if self._distance_to(self._goal) > cfg.blend_tolerance:
+            return
+        nxt = self._path[self._path_index + 1]
+        if self._t - self._path_t0 + 1e-12 < nxt.time_from_start_s - self._move_duration(nxt):
+            return  # the next waypoint may not depart yet: stop exactly here instead
+        self._path_index += 1
+        self._start_move((nxt.x, nxt.y, nxt.beta), nxt.feed)
 
     def _distance_to(self, target: Vec3) -> float:
         k = self._k

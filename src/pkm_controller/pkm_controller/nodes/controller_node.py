@@ -80,6 +80,9 @@ class ControllerNode(Node):
         beta_rate = declare(self, "max_beta_rate", limiter_defaults.max_beta_rate, "beta rate limit, rad/s")
         beta_accel = declare(self, "max_beta_accel", limiter_defaults.max_beta_accel,
                              "beta acceleration limit, rad/s^2")
+        blend = declare(self, "blend_tolerance", 5e-4,
+                        "streamed trajectories: distance to an intermediate waypoint at which the "
+                        "path blends into the next one (G64-like); 0 = exact stop at each, m")
         arrival = declare(self, "arrival_tolerance", limiter_defaults.arrival_tolerance,
                           "reference within this of the goal counts as arrived, m or rad")
         wd_defaults = safety.WatchdogConfig()
@@ -99,7 +102,8 @@ class ControllerNode(Node):
                                                      stale_timeout_s=self.watchdog_timeout_s)
         self.limiter_config = trajectory.LimiterConfig(
             period_s=self.period_s, max_feed=feed, default_feed=default_feed, max_accel=accel,
-            max_beta_rate=beta_rate, max_beta_accel=beta_accel, arrival_tolerance=arrival)
+            max_beta_rate=beta_rate, max_beta_accel=beta_accel, arrival_tolerance=arrival,
+            blend_tolerance=blend)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.monitor = safety.HysteresisMonitor(self.watchdog_config)
