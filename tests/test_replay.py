@@ -167,10 +167,14 @@ def test_replaying_the_setpoints_into_a_live_machine_re_runs_the_part(spawn, tmp
     machine = spawn(python_module("pkm_controller.cli.main", "up", "--bag", str(new_bag),
                                   "--run-name", "rerun"), timeout_s=120, name="machine")
     assert wait_for(lambda: "machine up" in machine.output(), 60), machine.output()
+    # Two subscribers before playing: the controller and the machine's recorder (discovery of
+    # the player by each is independent, and a volatile sample sent before a match is lost).
     player = spawn(python_module("pkm_controller.cli.main", "replay", str(bag),
-                                 "--topics", "/pkm/tool_setpoint"), timeout_s=90, name="player")
+                                 "--topics", "/pkm/tool_setpoint", "--min-subscribers", "2",
+                                 "--wait-subscribers", "20"), timeout_s=90, name="player")
     assert wait_for(lambda: not player.running(), 80), player.output()
     assert player.popen.returncode == 0, player.output()
+    assert "no subscriber yet" not in player.output()
     time.sleep(4.0)  # the last move completes
     assert machine.stop(grace_s=15) == 0, machine.output()
 

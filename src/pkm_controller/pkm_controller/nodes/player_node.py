@@ -132,6 +132,9 @@ class PlayerNode(Node):
         self._declare("delay_s", 0.5, "wait this long after matching, before the first message (s)")
         self._declare("wait_for_subscribers_s", 5.0,
                       "wait up to this long until every topic has a subscriber (s); 0 = do not wait")
+        self._declare("min_subscribers", 1,
+                      "subscribers each topic must have before playing starts (e.g. 2 for a node "
+                      "and a recorder)")
         self.add_on_set_parameters_callback(self._validate)
         problem = self._check({n: self.get_parameter(n).value for n in ("bag", "rate", "start_offset_s",
                                                                         "restamp", "delay_s", "remap")})
@@ -142,6 +145,7 @@ class PlayerNode(Node):
         self.loop = bool(value("loop").value)
         self.delay_s = float(value("delay_s").value)
         self.wait_for_subscribers_s = float(value("wait_for_subscribers_s").value)
+        self.min_subscribers = int(value("min_subscribers").value)
         self.plan = make_plan(Path(value("bag").value), list(value("topics").value),
                               parse_remaps(list(value("remap").value)),
                               float(value("start_offset_s").value), str(value("restamp").value))
@@ -177,6 +181,8 @@ class PlayerNode(Node):
             return f"start_offset_s must be >= 0 s, got {values['start_offset_s']}"
         if "delay_s" in values and float(values["delay_s"]) < 0:
             return f"delay_s must be >= 0 s, got {values['delay_s']}"
+        if "min_subscribers" in values and int(values["min_subscribers"]) < 1:
+            return f"min_subscribers must be >= 1, got {values['min_subscribers']}"
         if "restamp" in values and values["restamp"] not in RESTAMP_MODES:
             return f"restamp must be one of {', '.join(RESTAMP_MODES)}, got {values['restamp']!r}"
         return ""
@@ -191,12 +197,14 @@ class PlayerNode(Node):
 
         published = 0
         # Volatile topics: a message published before discovery matched a subscriber is gone for
-        # it. Wait (bounded) until every publisher has a subscriber, then the delay.
+        # it. Wait (bounded) until every publisher has min_subscribers subscribers, then the delay.
         deadline = time.monotonic() + self.wait_for_subscribers_s
+        wanted = self.min_subscribers
         while keep_going() and time.monotonic() < deadline and not all(
-                p.get_subscription_count() > 0 for p in self._publishers_by_topic.values()):
+                p.get_subscription_count() >= wanted for p in self._publishers_by_topic.values()):
             time.sleep(0.02)
-        unmatched = [t for t, p in self._publishers_by_topic.items() if p.get_subscription_count() == 0]
+        unmatched = [t for t, p in self._publishers_by_topic.items()
+                     if p.get_subscription_count() < wanted]
         if unmatched and self.wait_for_subscribers_s > 0:
             self.get_logger().warn(f"no subscriber yet on {', '.join(unmatched)}: playing anyway")
         if self.delay_s > 0:

@@ -81,6 +81,8 @@ class ReplayVerb(Verb):
                             help="wait S seconds after the subscribers matched, before the first message")
         parser.add_argument("--wait-subscribers", type=float, default=5.0,
                             help="wait up to S seconds until every topic has a subscriber (0: no wait)")
+        parser.add_argument("--min-subscribers", type=int, default=1, metavar="N",
+                            help="subscribers each topic needs before playing (2: a node and a recorder)")
 
     def main(self, args: argparse.Namespace) -> int:
         bag = Path(args.bag)
@@ -88,6 +90,8 @@ class ReplayVerb(Verb):
             raise errors.InputError(f"no such bag file: {args.bag}")
         if args.rate <= 0:
             raise errors.InputError(f"--rate must be > 0, got {args.rate}")
+        if args.min_subscribers < 1:
+            raise errors.InputError(f"--min-subscribers must be >= 1, got {args.min_subscribers}")
         if args.start_offset < 0 or args.delay < 0 or args.wait_subscribers < 0:
             raise errors.InputError("--start-offset, --delay and --wait-subscribers must be >= 0 s")
         from pkm_controller.nodes import player_node
@@ -97,7 +101,8 @@ class ReplayVerb(Verb):
                   "-p", f"start_offset_s:={float(args.start_offset)}",
                   "-p", f"loop:={'true' if args.loop else 'false'}", "-p", f"restamp:={args.restamp}",
                   "-p", f"delay_s:={float(args.delay)}",
-                  "-p", f"wait_for_subscribers_s:={float(args.wait_subscribers)}"]
+                  "-p", f"wait_for_subscribers_s:={float(args.wait_subscribers)}",
+                  "-p", f"min_subscribers:={int(args.min_subscribers)}"]
         if args.topics:
             params += ["-p", f"topics:={_ros_list(args.topics)}"]
         if args.remap:
