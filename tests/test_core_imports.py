@@ -13,7 +13,7 @@ import sys
 import pytest
 
 CORE_MODULES = ["pkm_controller.kinematics", "pkm_controller.design", "pkm_controller.trajectory",
-                "pkm_controller.safety", "pkm_controller.plant_model"]
+                "pkm_controller.safety", "pkm_controller.plant_model", "pkm_controller.part_program"]
 
 _PROBE = r"""
 import importlib, json, sys
@@ -45,8 +45,7 @@ def foreign_top_levels(new_modules: list[str]) -> set[str]:
 @pytest.mark.parametrize("module", CORE_MODULES)
 def test_core_module_imports_only_numpy_and_stdlib(module):
     found = imported_by(module)
-    if found["missing"]:
-        pytest.skip(f"{module} not written yet")
+    assert not found["missing"], f"{module} does not exist"
     new = found["new"]
     assert "rclpy" not in {name.split(".")[0] for name in new}
     assert foreign_top_levels(new) == set(), f"{module} imports {foreign_top_levels(new)}"
