@@ -82,11 +82,15 @@ def _refusal_cases(geometry):
                             frame_id="map", status="REFUSED_FRAME"),
         "stale stamp": dict(x=geometry.workspace.center[0], y=geometry.workspace.center[1], beta=0.0,
                             age_s=2.0, status="REFUSED_STALE"),
+        "nan feed": dict(x=geometry.workspace.center[0], y=geometry.workspace.center[1], beta=0.0,
+                         feed=math.nan, status="REFUSED_NON_FINITE"),
+        "negative feed": dict(x=geometry.workspace.center[0], y=geometry.workspace.center[1], beta=0.0,
+                              feed=-0.1, status="REFUSED_NON_FINITE"),
     }
 
 
 @pytest.mark.parametrize("case", ["outside workspace", "beta outside range", "nan", "inf", "empty frame",
-                                  "wrong frame", "stale stamp"])
+                                  "wrong frame", "stale stamp", "nan feed", "negative feed"])
 def test_bad_setpoint_is_refused_and_machine_holds(machine, geometry, case):
     _, client = machine
     spec = _refusal_cases(geometry)[case]
@@ -95,7 +99,7 @@ def test_bad_setpoint_is_refused_and_machine_holds(machine, geometry, case):
     stamp = None
     if "age_s" in spec:
         stamp = conversions.ns_to_time(now_ns(client) - int(spec["age_s"] * 1e9))
-    stamp = client.send_setpoint(spec["x"], spec["y"], spec["beta"],
+    stamp = client.send_setpoint(spec["x"], spec["y"], spec["beta"], feed=spec.get("feed", 0.0),
                                  frame_id=spec.get("frame_id", "pkm_base"), stamp=stamp)
     result = client.wait_result(stamp, 10.0)
     assert result.outcome == "refused", result
@@ -176,6 +180,22 @@ def test_streamed_trajectory_visits_its_waypoints_in_order(machine, geometry):
     fb = result.state.feedback_tool
     x_end, y_end, beta_end = points[-1][1:4]
     assert abs(fb[0] - x_end) < 1e-4 and abs(fb[1] - y_end) < 1e-4 and abs(fb[2] - beta_end) < 1e-3
+
+
+def test_trajectory_with_a_bad_waypoint_is_refused_whole_and_machine_holds(machine, geometry):
+    _, client = machine
+    assert wait_settled(client)
+    t0 = now_ns(client)
+    good = _inside(geometry, 0.2, 0.2)
+    outside = (geometry.workspace.center[0] + geometry.workspace.side, geometry.workspace.center[1])
+    stamp = client.send_trajectory([(0.0, *good, 0.0, 0.1), (1.0, *outside, 0.0, 0.1),
+                                    (2.0, *good, 0.0, -1.0)])
+    result = client.wait_result(stamp, 10.0)
+    assert result.outcome == "refused", result
+    assert result.status == ControllerStatus["REFUSED_OUTSIDE_WORKSPACE"], result
+    assert "waypoint 1" in result.reason
+    time.sleep(0.3)
+    assert max_joint_motion(client, t0) < 2.5e-6  # nothing of it was executed
 
 
 def test_watch_once_shows_margins_joints_and_diagnostics(machine):

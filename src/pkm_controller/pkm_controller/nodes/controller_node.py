@@ -295,12 +295,18 @@ class ControllerNode(Node):
             self._refuse(stamp, S.REFUSED_NON_FINITE, "trajectory has no points")
             return
         for index, point in enumerate(points):
+            where = "" if kind == "setpoint" else f"waypoint {index}: "
+            # The feed is an input too: refused here, so that no bad value reaches the limiter.
+            feed = float(point.feed_rate)
+            if not (math.isfinite(feed) and feed >= 0.0):
+                self._refuse(stamp, S.REFUSED_NON_FINITE,
+                             where + f"feed_rate = {feed!r} m/s: must be finite and >= 0")
+                return
             verdict = self._safety.check_setpoint(
                 self.geometry, *conversions.setpoint_pose(point), frame_id=msg.header.frame_id,
                 expected_frame=topics.BASE_FRAME, stamp_age_s=age, max_age_s=self.command_timeout_s,
                 watchdog=self.watchdog_config)
             if verdict.status != S.OK:
-                where = "" if kind == "setpoint" else f"waypoint {index}: "
                 self._refuse(stamp, verdict.status, where + verdict.reason)
                 return
         if kind == "setpoint":
