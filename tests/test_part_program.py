@@ -199,3 +199,31 @@ def test_demo_runs_through_the_limiter_in_20_to_45_s_without_a_watchdog_halt() -
     assert step.arrived
     assert 20.0 <= step.t <= 45.0
     assert lowest > WatchdogConfig().halt_threshold
+
+
+def test_g64_blending_is_modal_and_g61_ends_it() -> None:
+    text = "G21 G90 F600\nG64\nG1 X10\nG1 Y10\nG61\nG1 X0\nG64 G0 Y0\n"
+    steps = parse_gcode(text, "blend.ngc")
+    assert [(s.kind, s.blend) for s in steps] == [("move", True), ("move", True), ("move", False),
+                                                 ("rapid", True)]
+
+
+def test_g64_with_a_path_tolerance_is_refused_naming_the_line() -> None:
+    with pytest.raises(errors.PartProgramError) as error:
+        parse_gcode("G21 G90 F600\nG64 P0.1\nG1 X1\n", "tol.ngc")
+    assert error.value.line == 2 and "G64" in str(error.value)
+
+
+def test_csv_rows_are_exact_stops() -> None:
+    steps = parse_csv("x,y,beta\n0.1,0,0\n0.2,0,0\n", "rows.csv")
+    assert steps and not any(s.blend for s in steps)
+
+
+def test_run_groups_g64_moves_into_one_trajectory_up_to_the_first_exact_stop() -> None:
+    from pkm_controller.cli.verb.machine_verbs import _blended_runs
+
+    text = "G21 G90 F600\nG64\nG1 X10\nG1 Y10\nG61\nG1 X0\nG4 P0.5\nG64\nG1 Y0\nG1 X5\n"
+    runs = _blended_runs(parse_gcode(text, "runs.ngc"))
+    # Lines 3-4 blend into line 6 (the first G61 move, which ends exactly); the dwell alone; then
+    # the trailing G64 moves, the last of which ends the program exactly.
+    assert [[s.line for s in run] for run in runs] == [[3, 4, 6], [7], [9, 10]]

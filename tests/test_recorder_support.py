@@ -165,7 +165,7 @@ def _publisher_main(argv: list[str]) -> int:
     parser.add_argument("--log", type=Path, required=True)
     parser.add_argument("--wait-subscribers", type=float, default=15.0)
     parser.add_argument("--topics", default="", help="comma-separated subset of STREAMS")
-    parser.add_argument("--history-s", type=float, default=1.0,
+    parser.add_argument("--history-s", type=float, default=2.0,
                         help="publisher history of at least this many seconds of samples (0: the contract's)")
     options = parser.parse_args(argv)
 

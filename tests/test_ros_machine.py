@@ -198,6 +198,51 @@ def test_trajectory_with_a_bad_waypoint_is_refused_whole_and_machine_holds(machi
     assert max_joint_motion(client, t0) < 2.5e-6  # nothing of it was executed
 
 
+def _gcode_square(geometry, fraction: float, bad_corner: tuple[float, float] | None = None) -> str:
+    """A G64 program around a square of the useful workspace (mm, degrees), optionally with one
+    corner replaced by bad_corner (m)."""
+    corners = [_inside(geometry, fraction, fraction), _inside(geometry, -fraction, fraction),
+               _inside(geometry, -fraction, -fraction), _inside(geometry, fraction, -fraction)]
+    if bad_corner is not None:
+        corners[2] = bad_corner
+    lines = ["G21 G90 F2400", "G64"]  # 40 mm/s, a short path: about 12 s
+    lines += [f"G1 X{x * 1e3:.4f} Y{y * 1e3:.4f} B0" for x, y in corners]
+    return "\n".join(lines) + "\n"
+
+
+def test_cli_run_streams_g64_moves_as_one_blended_trajectory(machine, geometry, tmp_path):
+    _, client = machine
+    assert wait_settled(client)
+    program = tmp_path / "square.ngc"
+    program.write_text(_gcode_square(geometry, 0.1))
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-m", "pkm_controller.cli.main", "run", str(program),
+                           "--timeout", "60"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "lines 3-6 (blended, 4 moves): arrived" in proc.stdout
+    # The controller ran it as one trajectory and never came to rest at the intermediate corners.
+    states = [s for s in client.since("state", t0) if s.mode == 3]  # MODE_TRAJECTORY
+    assert states
+    corners = [_inside(geometry, 0.1, 0.1), _inside(geometry, -0.1, 0.1), _inside(geometry, -0.1, -0.1)]
+    for corner in corners[1:]:
+        near = [s for s in states if math.dist(s.reference_tool[:2], corner) < 2e-3]
+        # Joint-space reference speed near the corner: an exact stop would bring it to 0 there;
+        # the blend keeps it well above (the braking into a 0.5 mm blend leaves ~30 mm/s).
+        assert near and min(math.hypot(*s.reference_velocities) for s in near) > 0.005
+
+
+def test_cli_run_names_the_program_line_of_a_refused_blended_move(machine, geometry, tmp_path):
+    _, client = machine
+    assert wait_settled(client)
+    program = tmp_path / "bad.ngc"
+    outside = (geometry.workspace.center[0] + geometry.workspace.side, geometry.workspace.center[1])
+    program.write_text(_gcode_square(geometry, 0.1, bad_corner=outside))
+    proc = subprocess.run([sys.executable, "-m", "pkm_controller.cli.main", "run", str(program),
+                           "--timeout", "60"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "line 5 (" in proc.stdout and "REFUSED_OUTSIDE_WORKSPACE" in proc.stdout, proc.stdout
+
+
 def test_watch_once_shows_margins_joints_and_diagnostics(machine):
     import os
 

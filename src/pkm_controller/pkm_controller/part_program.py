@@ -11,6 +11,9 @@ followed by a dwell when the dwell column is > 0.
 G-code (LinuxCNC-like subset, one block per line):
   G0 rapid, G1 feed move (modal), with X Y in mm (G21; G20 inches is refused), B in degrees,
   F in mm/min (modal); G4 P<seconds> dwell; G90 absolute / G91 incremental (modal);
+  G61 exact stop (the default here) / G64 blending (modal): moves under G64 carry blend=True,
+  and `./pkm run` streams a run of them as one ToolTrajectory whose corners the controller
+  blends within its blend_tolerance (G64 P<tol> is refused: the controller's tolerance applies);
   comments in ( ) and after ;; N line numbers ignored; M2 / M30 end the program (later lines
   are ignored, as LinuxCNC does); a line with just `%` is a tape delimiter and is ignored.
   Axis words without a G word continue the active motion mode; unspecified axes keep their
@@ -54,6 +57,8 @@ class ProgramStep:
     dwell_s: float
     line: int
     text: str
+    blend: bool = False
+    """G64 was in force: the move's end may be blended into the next move (no exact stop)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -190,6 +195,7 @@ def parse_gcode(text: str, source: str = "<gcode>",
     motion: int | None = None  # 0 or 1 (modal)
     feed_mm_min: float | None = None
     incremental = False
+    blend = False  # G61 exact stop until a G64
     for number, raw in enumerate(text.splitlines(), start=1):
         line_text = raw.rstrip("\n")
         content = _strip_gcode_comments(line_text, source, number).strip()
@@ -219,12 +225,19 @@ def parse_gcode(text: str, source: str = "<gcode>",
                     incremental = True
                 elif value == 21.0:
                     pass
+                elif value == 61.0:
+                    blend = False
+                elif value == 64.0:
+                    blend = True
+                    if "P" in content.upper():
+                        raise PartProgramError(source, number, f"'{word}' with P: a path tolerance is not "
+                                               "supported; the controller's blend_tolerance applies")
                 elif value == 20.0:
                     raise PartProgramError(source, number, f"'{word}': inches (G20) are not supported; "
                                            "use millimetres (G21)")
                 else:
                     raise PartProgramError(source, number, f"unsupported G code '{word}' (supported: "
-                                           "G0, G1, G4, G20/G21, G90, G91)")
+                                           "G0, G1, G4, G20/G21, G61, G64, G90, G91)")
             elif letter == "M":
                 if value in (2.0, 30.0):
                     end = True
@@ -275,9 +288,9 @@ def parse_gcode(text: str, source: str = "<gcode>",
                 if feed_mm_min is None:
                     raise PartProgramError(source, number, "G1 feed move with no feed rate: give F<mm/min>")
                 feed = feed_mm_min * MM_PER_MIN
-                steps.append(ProgramStep("move", x, y, beta, feed, 0.0, number, line_text))
+                steps.append(ProgramStep("move", x, y, beta, feed, 0.0, number, line_text, blend))
             else:
-                steps.append(ProgramStep("rapid", x, y, beta, 0.0, 0.0, number, line_text))
+                steps.append(ProgramStep("rapid", x, y, beta, 0.0, 0.0, number, line_text, blend))
         if end:
             break
     return steps

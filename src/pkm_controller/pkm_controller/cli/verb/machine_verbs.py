@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import signal
 import sys
 import time
@@ -144,30 +145,67 @@ class MoveVerb(Verb):
             client.close()
 
 
-def run_program(client: Any, steps: list[Any], timeout_s: float, verbose: bool = True) -> tuple[int, str]:
-    """Stream a part program step by step (each move waits for arrival, dwell waits);
-    returns (exit code, verdict)."""
-    t0 = time.monotonic()
-    for index, step in enumerate(steps, 1):
-        label = f"line {step.line} ({step.text.strip()})"
+def _blended_runs(steps: list[Any]) -> list[list[Any]]:
+    """Split a program into runs: a dwell alone; else moves up to and including the first one
+    that does not blend into the next (G61), so that each run of G64 moves is one trajectory."""
+    runs: list[list[Any]] = []
+    current: list[Any] = []
+    for step in steps:
         if step.kind == "dwell":
-            if verbose:
-                print(f"[{index}/{len(steps)}] {label}: dwell {step.dwell_s:g} s", flush=True)
-            time.sleep(step.dwell_s)
+            if current:
+                runs.append(current)
+                current = []
+            runs.append([step])
             continue
-        feed = 1e3 if step.kind == "rapid" else step.feed  # rapid: clamped to the controller's max
-        stamp = client.send_setpoint(step.x, step.y, step.beta, feed=feed)
+        current.append(step)
+        if not step.blend:
+            runs.append(current)
+            current = []
+    if current:
+        runs.append(current)
+    return runs
+
+
+def run_program(client: Any, steps: list[Any], timeout_s: float, verbose: bool = True) -> tuple[int, str]:
+    """Stream a part program: a dwell waits; a move under G61 is one setpoint that must arrive
+    before the next; a run of moves under G64 goes as one ToolTrajectory (its corners blended by
+    the controller) that must arrive. Returns (exit code, verdict)."""
+    t0 = time.monotonic()
+    runs = _blended_runs(steps)
+    done = 0
+    for run in runs:
+        first, last = run[0], run[-1]
+        done += len(run)
+        label = (f"line {first.line} ({first.text.strip()})" if len(run) == 1
+                 else f"lines {first.line}-{last.line} (blended, {len(run)} moves)")
+        if first.kind == "dwell":
+            if verbose:
+                print(f"[{done}/{len(steps)}] {label}: dwell {first.dwell_s:g} s", flush=True)
+            time.sleep(first.dwell_s)
+            continue
         remaining = timeout_s - (time.monotonic() - t0)
         if remaining <= 0:
             raise errors.CommandTimeout(f"program timeout of {timeout_s:g} s reached at {label}")
+        # A rapid asks for more than any feed: the controller clamps it to its maximum.
+        feeds = [1e3 if step.kind == "rapid" else step.feed for step in run]
+        if len(run) == 1:
+            stamp = client.send_setpoint(first.x, first.y, first.beta, feed=feeds[0])
+        else:
+            stamp = client.send_trajectory([(0.0, step.x, step.y, step.beta, feed)
+                                            for step, feed in zip(run, feeds, strict=True)])
         result = client.wait_result(stamp, remaining)
         if result.outcome == "timeout":
             raise errors.CommandTimeout(f"{label}: no arrival within the timeout ({result.reason})")
         if not result.ok:
-            return 1, (f"{label}: {result.outcome}: {_STATUS_NAMES.get(result.status, result.status)}: "
+            where = label
+            match = re.match(r"waypoint (\d+): ", result.reason)
+            if match and len(run) > 1:  # name the program line of the refused waypoint
+                bad = run[int(match.group(1))]
+                where = f"line {bad.line} ({bad.text.strip()})"
+            return 1, (f"{where}: {result.outcome}: {_STATUS_NAMES.get(result.status, result.status)}: "
                        f"{result.reason}")
         if verbose:
-            print(f"[{index}/{len(steps)}] {label}: arrived ({step.x:.4f}, {step.y:.4f}, {step.beta:.4f}) "
+            print(f"[{done}/{len(steps)}] {label}: arrived ({last.x:.4f}, {last.y:.4f}, {last.beta:.4f}) "
                   f"in {result.elapsed_s:.2f} s", flush=True)
     return 0, f"program done: {len(steps)} steps in {time.monotonic() - t0:.1f} s"
 
