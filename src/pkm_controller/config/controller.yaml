@@ -6,7 +6,7 @@ pkm_controller:
     command_timeout_s: 0.5        # refuse setpoints whose header.stamp is older (zero stamp = now)
     require_watchdog: true        # no margins from the watchdog -> halt ("watchdog silent")
     watchdog_timeout_s: 0.5       # s
-    following_error_limit: 0.05   # m per joint, feedback vs the reference in force at the feedback stamp: a backstop; the plant's own 10 mm check is the primary one
+    following_error_limit: 0.05   # m per joint, feedback vs the reference in force at the feedback stamp: a backstop; the plant's own 30 mm check is the primary one
     arrival_feedback_tolerance: 5.0e-5  # m
     feedback_timeout_s: 0.2       # s without joint_states -> hold
     start_enabled: true

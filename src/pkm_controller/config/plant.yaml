@@ -5,7 +5,7 @@ pkm_plant:
     plant_rate_hz: 1000.0         # Hz, servo step of the model (LinuxCNC servo period: 1 ms)
     publish_rate_hz: 500.0        # Hz, timer and /joint_states + /pkm/tool_pose rate (the model sub-steps at 1 kHz)
     command_timeout_s: 0.2        # s, stale commands -> controlled stop (0.2, not 0.1: a loaded 2-core host deschedules a Python node for ~0.1 s)
-    following_error_limit: 0.01   # m, faults the axis (named); 10 mm rides out ~0.15 s stalls of a loaded host at 0.065 m/s
+    following_error_limit: 0.03   # m, faults the axis (named); joints reach 0.5 m/s in the demo, and 30 mm rides out ~60 ms scheduling stalls of a loaded 2-core host there (10 mm faulted a demo run)
     position_gain: 200.0          # 1/s
     drive_lag_s: 0.005            # s
     encoder_resolution: 1.0e-6    # m

@@ -41,7 +41,13 @@ class MachineClient:
     """Talks to pkm_controller, pkm_watchdog and pkm_plant; every callback stores the newest
     message (and a bounded history) under a lock."""
 
-    def __init__(self, name: str = "pkm_client", history: int = 20000) -> None:
+    ALL_STREAMS = ("state", "commanded", "measured", "joints", "command", "pose")
+
+    def __init__(self, name: str = "pkm_client", history: int = 20000,
+                 streams: Sequence[str] = ALL_STREAMS) -> None:
+        """streams: which of ALL_STREAMS to subscribe to. Each is a 500 Hz stream whose Python
+        callbacks cost CPU that the machine's own nodes need on a small host, so a command-line
+        client subscribes only to what it reads (the controller state)."""
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped
@@ -72,7 +78,8 @@ class MachineClient:
                 ("joints", JointState, topics.JOINT_STATES.name),
                 ("command", JointTrajectory, topics.JOINT_COMMANDS.name),
                 ("pose", PoseStamped, topics.TOOL_POSE.name)):
-            self.node.create_subscription(msg_type, topic, self._store(key), stream)
+            if key in streams:
+                self.node.create_subscription(msg_type, topic, self._store(key), stream)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
                                       conversions.qos_profile(topics.DIAGNOSTICS.qos))
         self.executor = SingleThreadedExecutor(context=self.context)

@@ -35,18 +35,20 @@ def _finite(value: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number: {value!r}") from None
 
 
-def _client(name: str) -> Any:
+def _client(name: str, streams: tuple[str, ...] | None = None) -> Any:
+    """A MachineClient; streams = None subscribes to every stream (watch), ("state",) to the
+    controller state only (move, run, demo: what they follow, and nothing more to process)."""
     try:
         from pkm_controller.machine_client import MachineClient
     except ImportError as error:  # no rclpy or no pkm_interfaces build
         raise errors.RosEnvironmentError(f"ROS environment missing: {error}") from None
-    return MachineClient(name)
+    return MachineClient(name) if streams is None else MachineClient(name, streams=streams)
 
 
 def _wait_machine(client: Any, timeout_s: float) -> None:
-    if not client.wait_ready(timeout_s):
+    if not client.wait_ready(timeout_s, keys=("state",)):
         raise errors.CommandTimeout(
-            f"no controller state or joint states within {timeout_s:g} s: is the machine up (./pkm up)?")
+            f"no controller state within {timeout_s:g} s: is the machine up (./pkm up)?")
 
 
 def _print_result(result: Any, what: str) -> int:
@@ -136,7 +138,7 @@ class MoveVerb(Verb):
 
     def main(self, args: argparse.Namespace) -> int:
         beta = math.radians(args.beta) if args.deg else args.beta
-        client = _client("pkm_move")
+        client = _client("pkm_move", streams=("state",))
         try:
             _wait_machine(client, min(10.0, args.timeout))
             stamp = client.send_setpoint(args.x, args.y, beta, feed=args.feed, frame_id=args.frame)
@@ -231,7 +233,7 @@ class RunVerb(Verb):
         # Parse once before touching ROS, so that a bad line is reported at once (naming it);
         # the second parse below starts from the machine's actual pose.
         load_part_program(args.file)
-        client = _client("pkm_run")
+        client = _client("pkm_run", streams=("state",))
         try:
             _wait_machine(client, 10.0)
             steps = load_part_program(args.file, _start_pose(client))
@@ -256,7 +258,7 @@ class HaltVerb(Verb):
     help = "stop motion with a controlled deceleration and hold"
 
     def main(self, args: argparse.Namespace) -> int:
-        client = _client("pkm_halt")
+        client = _client("pkm_halt", streams=())
         try:
             return _service_verdict("halt", client.halt())
         finally:
@@ -271,7 +273,7 @@ class EnableVerb(Verb):
         parser.add_argument("--off", action="store_true", help="disable motion (hold)")
 
     def main(self, args: argparse.Namespace) -> int:
-        client = _client("pkm_enable")
+        client = _client("pkm_enable", streams=())
         try:
             return _service_verdict("enable", client.enable(not args.off))
         finally:
@@ -283,7 +285,7 @@ class ResetVerb(Verb):
     help = "clear latched faults of the plant and the controller"
 
     def main(self, args: argparse.Namespace) -> int:
-        client = _client("pkm_reset")
+        client = _client("pkm_reset", streams=())
         try:
             plant, controller = client.reset_faults()
             code = _service_verdict("plant reset", plant) if plant is not None else 0
@@ -416,7 +418,7 @@ class DemoVerb(Verb):
                 print(f"started {child.name} (pid {child.pid})", flush=True)
             launcher.wait_ready(30.0)
             print(f"machine up; recording to {launcher.bag_path}", flush=True)
-            client = _client("pkm_demo")
+            client = _client("pkm_demo", streams=("state",))
             try:
                 _wait_machine(client, 15.0)
                 steps = load_part_program(str(program), _start_pose(client))
