@@ -42,11 +42,17 @@ def run_node(factory: Callable[[], Any], args: Sequence[str] | None = None) -> N
         rclpy.try_shutdown()
 
 
-def declare(node: Any, name: str, default: Any, description: str) -> Any:
-    """Declare a parameter with a description; return its value (from YAML or -p overrides)."""
+def declare(node: Any, name: str, default: Any, description: str, *, read_only: bool = False,
+            kind: int | None = None) -> Any:
+    """Declare a parameter with a description (read_only: not settable while running; kind: a
+    ParameterType for defaults whose type rclpy cannot infer, such as string arrays); return its
+    value (from YAML or -p overrides)."""
     from rcl_interfaces.msg import ParameterDescriptor
 
-    node.declare_parameter(name, default, ParameterDescriptor(description=description))
+    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    if kind is not None:
+        descriptor.type = kind
+    node.declare_parameter(name, default, descriptor)
     return node.get_parameter(name).value
 
 

@@ -29,13 +29,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.node import Node
 
 from pkm_controller import conversions, errors, topics
 from pkm_controller.bag import qos as bag_qos
 from pkm_controller.bag import schemas
 from pkm_controller.bag.reader import RawMessage, read_bag
+from pkm_controller.nodes._runner import declare
 
 RESTAMP_AUTO_TYPES = frozenset({"pkm_interfaces/msg/ToolSetpoint", "pkm_interfaces/msg/ToolTrajectory"})
 RESTAMP_MODES = ("auto", "all", "none")
@@ -166,10 +167,8 @@ class PlayerNode(Node):
                 + (" (restamped)" if topic in self.plan.restamped else ""))
 
     def _declare(self, name: str, default: Any, description: str, kind: int | None = None) -> None:
-        descriptor = ParameterDescriptor(description=description, read_only=True)
-        if kind is not None:
-            descriptor.type = kind
-        self.declare_parameter(name, default, descriptor)
+        """Every player parameter is fixed for the run: read only."""
+        declare(self, name, default, description, read_only=True, kind=kind)
 
     @staticmethod
     def _check(values: dict[str, Any]) -> str:

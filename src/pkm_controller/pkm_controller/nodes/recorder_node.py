@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
 
@@ -38,6 +38,7 @@ from pkm_controller import conversions, errors, topics
 from pkm_controller.bag import qos as bag_qos
 from pkm_controller.bag import schemas
 from pkm_controller.bag.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagWriter
+from pkm_controller.nodes._runner import declare
 
 GRAPH_POLL_PERIOD_S = 0.5
 DRAIN_IDLE_SLEEP_S = 0.005
@@ -97,14 +98,14 @@ class RecorderNode(Node):
 
     def __init__(self) -> None:
         super().__init__(topics.RECORDER_NODE)
-        self._declare("output_path", "", "bag file; empty = bags/<UTC time>_<run_name>.mcap",
+        declare(self, "output_path", "", "bag file; empty = bags/<UTC time>_<run_name>.mcap",
                       read_only=True)
-        self._declare("run_name", "run", "run name used in the default bag file name", read_only=True)
-        self._declare("topics", [""], "topics to record; empty = the machine's topics, ['*'] = all",
+        declare(self, "run_name", "run", "run name used in the default bag file name", read_only=True)
+        declare(self, "topics", [""], "topics to record; empty = the machine's topics, ['*'] = all",
                       read_only=True, kind=ParameterType.PARAMETER_STRING_ARRAY)
-        self._declare("flush_period_s", DEFAULT_FLUSH_PERIOD_S,
+        declare(self, "flush_period_s", DEFAULT_FLUSH_PERIOD_S,
                       "period of flush + fsync (s): bounds what a crash loses", read_only=True)
-        self._declare("chunk_size", DEFAULT_CHUNK_SIZE, "uncompressed bytes per MCAP chunk at most",
+        declare(self, "chunk_size", DEFAULT_CHUNK_SIZE, "uncompressed bytes per MCAP chunk at most",
                       read_only=True)
         self.add_on_set_parameters_callback(self._validate)
         problem = self._validate_values({n: self.get_parameter(n).value for n in
@@ -136,13 +137,6 @@ class RecorderNode(Node):
         self._graph_timer = self.create_timer(GRAPH_POLL_PERIOD_S, self._poll_graph)
 
     # --- parameters -----------------------------------------------------------------------
-
-    def _declare(self, name: str, default: Any, description: str, *, read_only: bool,
-                 kind: int | None = None) -> None:
-        descriptor = ParameterDescriptor(description=description, read_only=read_only)
-        if kind is not None:
-            descriptor.type = kind
-        self.declare_parameter(name, default, descriptor)
 
     @staticmethod
     def _validate_values(values: dict[str, Any]) -> str:
