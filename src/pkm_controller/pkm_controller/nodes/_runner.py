@@ -56,6 +56,22 @@ def declare(node: Any, name: str, default: Any, description: str, *, read_only: 
     return node.get_parameter(name).value
 
 
+def declare_watchdog_config(node: Any, stale_timeout_s: float) -> Any:
+    """Declare the three hysteresis thresholds (on the combined margin) that the controller and
+    the watchdog both apply, and return the safety.WatchdogConfig they make (validated there)."""
+    from pkm_controller import safety
+
+    defaults = safety.WatchdogConfig()
+    decelerate = declare(node, "decelerate_threshold", defaults.decelerate_threshold,
+                         "combined margin below which approaching motion slows, dimensionless")
+    halt = declare(node, "halt_threshold", defaults.halt_threshold,
+                   "combined margin at which approaching motion halts, dimensionless")
+    leaving = declare(node, "leaving_multiplier", defaults.leaving_multiplier,
+                      "decelerate_threshold factor when leaving (hysteresis), >= 1")
+    return safety.WatchdogConfig(decelerate_threshold=decelerate, halt_threshold=halt,
+                                 leaving_multiplier=leaving, stale_timeout_s=stale_timeout_s)
+
+
 def load_geometry(machine_file: str) -> Any:
     """The machine's Geometry from a machine file ("" = the default file)."""
     from pkm_controller.machine import load_machine

@@ -23,7 +23,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
 from pkm_controller import conversions, diagnostics, topics
-from pkm_controller.nodes._runner import declare, load_geometry, run_node
+from pkm_controller.nodes._runner import declare, declare_watchdog_config, load_geometry, run_node
 
 Pose = tuple[float, float, float]
 
@@ -85,21 +85,12 @@ class ControllerNode(Node):
                         "path blends into the next one (G64-like); 0 = exact stop at each, m")
         arrival = declare(self, "arrival_tolerance", limiter_defaults.arrival_tolerance,
                           "reference within this of the goal counts as arrived, m or rad")
-        wd_defaults = safety.WatchdogConfig()
-        dec = declare(self, "decelerate_threshold", wd_defaults.decelerate_threshold,
-                      "combined margin below which motion slows, dimensionless")
-        halt = declare(self, "halt_threshold", wd_defaults.halt_threshold,
-                       "combined margin at which motion halts, dimensionless")
-        leaving = declare(self, "leaving_multiplier", wd_defaults.leaving_multiplier,
-                          "hysteresis factor on decelerate_threshold when leaving, >= 1")
+        self.watchdog_config = declare_watchdog_config(self, self.watchdog_timeout_s)
         if not (math.isfinite(rate) and 1.0 <= rate <= 5000.0):
             from pkm_controller.errors import ConfigError
             raise ConfigError(f"control_rate_hz = {rate!r}: must be within [1, 5000] Hz")
         self.period_s = 1.0 / rate
         self.geometry = load_geometry(machine_file)
-        self.watchdog_config = safety.WatchdogConfig(decelerate_threshold=dec, halt_threshold=halt,
-                                                     leaving_multiplier=leaving,
-                                                     stale_timeout_s=self.watchdog_timeout_s)
         self.limiter_config = trajectory.LimiterConfig(
             period_s=self.period_s, max_feed=feed, default_feed=default_feed, max_accel=accel,
             max_beta_rate=beta_rate, max_beta_accel=beta_accel, arrival_tolerance=arrival,

@@ -20,7 +20,13 @@ from typing import Any
 from rclpy.node import Node
 
 from pkm_controller import conversions, diagnostics, topics
-from pkm_controller.nodes._runner import declare, load_geometry, lookahead_pose, run_node
+from pkm_controller.nodes._runner import (
+    declare,
+    declare_watchdog_config,
+    load_geometry,
+    lookahead_pose,
+    run_node,
+)
 
 Pose = tuple[float, float, float]
 
@@ -57,15 +63,9 @@ class WatchdogNode(Node):
 
         self._safety = safety
         machine_file = declare(self, "machine_file", "", "machine YAML file; empty = the default")
-        defaults = safety.WatchdogConfig()
-        dec = declare(self, "decelerate_threshold", defaults.decelerate_threshold,
-                      "combined margin below which approaching motion slows, dimensionless")
-        halt = declare(self, "halt_threshold", defaults.halt_threshold,
-                       "combined margin at which approaching motion halts, dimensionless")
-        leaving = declare(self, "leaving_multiplier", defaults.leaving_multiplier,
-                          "decelerate_threshold factor when leaving (hysteresis), >= 1")
-        stale_s = declare(self, "stale_timeout_s", defaults.stale_timeout_s,
+        stale_s = declare(self, "stale_timeout_s", safety.WatchdogConfig().stale_timeout_s,
                           "an input silent for longer than this is STALE, s")
+        self.config = declare_watchdog_config(self, stale_s)
         self.lookahead_s = declare(self, "lookahead_s", 0.02,
                                    "horizon of the look-ahead pose that tells approaching from leaving, s")
         measured_rate = declare(self, "measured_max_rate_hz", 500.0,
@@ -76,8 +76,6 @@ class WatchdogNode(Node):
         stale_rate = declare(self, "stale_publish_rate_hz", 50.0,
                              "rate of STALE_INPUT margins while an input is stale, Hz")
         self.geometry = load_geometry(machine_file)
-        self.config = safety.WatchdogConfig(decelerate_threshold=dec, halt_threshold=halt,
-                                            leaving_multiplier=leaving, stale_timeout_s=stale_s)
         self._SingularityMargins = SingularityMargins
         self.commanded = _Source("commanded", safety.HysteresisMonitor(self.config),
                                  safety.StaleInputMonitor(stale_s))
@@ -94,7 +92,9 @@ class WatchdogNode(Node):
         self.updater.add("singularity margins", self._diag_margins)
         self.updater.add("inputs", self._diag_inputs)
         self.create_timer(1.0 / stale_rate, self._check_stale)
-        self.get_logger().info(f"thresholds: decelerate {dec:g}, halt {halt:g}, leaving x{leaving:g}")
+        cfg = self.config
+        self.get_logger().info(f"thresholds: decelerate {cfg.decelerate_threshold:g}, "
+                               f"halt {cfg.halt_threshold:g}, leaving x{cfg.leaving_multiplier:g}")
 
     # --- inputs ------------------------------------------------------------------------------
 
