@@ -17,11 +17,15 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 
 def header(i: int):
-    stamp = T["builtin_interfaces/msg/Time"](sec=i, nanosec=0)
+    # Stamped as they are recorded: 2 ms apart (the plot's times are the header stamps).
+    t_ns = 1_000_000_000_000 + i * 2_000_000
+    stamp = T["builtin_interfaces/msg/Time"](sec=t_ns // 10**9, nanosec=t_ns % 10**9)
     return T["std_msgs/msg/Header"](stamp=stamp, frame_id="pkm_base")
 
 
-def machine_bag(path, steps: int = 200):
+def machine_bag(path, steps: int = 200, stall: tuple[int, int] | None = None):
+    """A bag of `steps` control periods; stall=(first, last): the recorder received the messages of
+    those periods all at once, at the end of the stall (their log_time), as a stalled recorder does."""
     writer = BagWriter(path, min_free_bytes=0)
     types = {
         "/pkm_controller/joint_trajectory": "trajectory_msgs/msg/JointTrajectory",
@@ -53,8 +57,8 @@ def machine_bag(path, steps: int = 200):
             "/pkm_controller/controller_state": T["pkm_interfaces/msg/ControllerState"](
                 header=header(i), joint_names=[], reference_positions=np.zeros(0),
                 reference_velocities=np.zeros(0), feedback_positions=np.zeros(0),
-                error_positions=np.zeros(0), reference_tool=np.array([0.01 * math.cos(i / 30),
-                                                                      0.01 * math.sin(i / 30), 0.0]),
+                error_positions=np.array([1e-6 * i, 0.0, -1e-6]),
+                reference_tool=np.array([0.01 * math.cos(i / 30), 0.01 * math.sin(i / 30), 0.0]),
                 feedback_tool=zero3, error_tool=zero3, goal_tool=zero3, mode=2,
                 status=0 if i < 150 else 4, reason="" if i < 150 else "outside the workspace",
                 last_command_stamp=header(i).stamp, arrived=False),
@@ -65,8 +69,11 @@ def machine_bag(path, steps: int = 200):
                 position=point_xy,
                 orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)))
         messages["/pkm/tool_pose"] = pose
+        log_ns = t_ns
+        if stall is not None and stall[0] <= i <= stall[1]:
+            log_ns = 1_000_000_000_000 + stall[1] * 2_000_000
         for topic, msg in messages.items():
-            writer.write(channel[topic], bytes(STORE.serialize_cdr(msg, types[topic])), t_ns, t_ns)
+            writer.write(channel[topic], bytes(STORE.serialize_cdr(msg, types[topic])), log_ns, t_ns)
     writer.close()
 
 
@@ -90,3 +97,19 @@ def test_plot_writes_the_four_figures_next_to_the_bag(tmp_path):
     for path in written:
         assert path.parent == tmp_path / "run_plots"
         assert path.read_bytes().startswith(PNG) and path.stat().st_size > 10_000
+
+
+def test_the_figure_and_the_summary_use_the_header_stamps_and_agree(tmp_path):
+    # A recorder stall (periods 50-120 received at once) must not bend the time axis, and the
+    # tracking error figure shows the values the summary reports.
+    from pkm_controller.cli.verb.machine_verbs import summarise_bag
+
+    bag = tmp_path / "stalled.mcap"
+    machine_bag(bag, stall=(50, 120))
+    series = load_series(bag)
+    assert np.allclose(np.diff(series.error_t), 0.002)
+    assert np.allclose(np.diff(series.measured_t), 0.002)
+    summary = summarise_bag(str(bag))
+    assert float(np.abs(np.array(series.error)).max()) == summary["joint_error_max"]
+    assert [round(t, 3) for t, _ in series.events] == [0.24, 0.3]
+    assert [round(t, 3) for t, _ in summary["events"] if "controller" in _][:1] == [0.3]

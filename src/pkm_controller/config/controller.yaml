@@ -20,3 +20,4 @@ pkm_controller:
     decelerate_threshold: 0.15    # combined margin, dimensionless
     halt_threshold: 0.03
     leaving_multiplier: 1.5
+    lookahead_s: 0.02             # s, horizon of the own monitor's look-ahead pose (at the reference's speed)

@@ -3,7 +3,7 @@ pkm_plant:
   ros__parameters:
     machine_file: ""
     plant_rate_hz: 1000.0         # Hz, servo step of the model (LinuxCNC servo period: 1 ms)
-    publish_rate_hz: 500.0        # Hz, timer and /joint_states + /pkm/tool_pose rate (the model sub-steps at 1 kHz)
+    publish_rate_hz: 500.0        # Hz, loop and /joint_states + /pkm/tool_pose rate (the control rate; the model sub-steps at plant_rate_hz)
     command_timeout_s: 0.2        # s, stale commands -> controlled stop (0.2, not 0.1: a loaded 2-core host deschedules a Python node for ~0.1 s)
     following_error_limit: 0.03   # m, faults the axis (named); joints reach 0.5 m/s in the demo, and 30 mm rides out ~60 ms scheduling stalls of a loaded 2-core host there (10 mm faulted a demo run)
     position_gain: 200.0          # 1/s

@@ -8,4 +8,4 @@ pkm_watchdog:
     stale_timeout_s: 0.5          # s without an input -> STALE_INPUT, velocity scale 0
     lookahead_s: 0.02             # s, horizon of the approaching/leaving test
     stale_publish_rate_hz: 50.0   # Hz
-    measured_max_rate_hz: 500.0   # Hz, at most this many measured-margin evaluations per second
+    loop_rate_hz: 500.0           # Hz, the loop that evaluates every commanded and measured sample (the control rate)

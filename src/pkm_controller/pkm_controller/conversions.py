@@ -3,6 +3,10 @@
 
 The nodes stay thin: they call these functions and never build messages field by field
 themselves. Units are those of the messages: metres, radians, seconds, newtons.
+
+Two kinds: typed rclpy messages (clients, tests, the rare paths) and CDR bytes (the machine's
+hot path: raw subscriptions and `publisher.publish(bytes)`, through `pkm_controller.cdr`), both
+with the same field conventions.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pkm_controller import topics
+from pkm_controller import cdr, controller_core, topics
 from pkm_controller.bag.qos import QosProfileData
 
 Pose = tuple[float, float, float]
@@ -258,3 +262,161 @@ def diagnostic_level(msg_level: object) -> int:
     if isinstance(msg_level, bytes | bytearray):
         return int(msg_level[0]) if msg_level else 0
     return int(msg_level)  # type: ignore[call-overload, no-any-return]
+
+
+# --- CDR bytes of the hot path (raw subscriptions and publishers) -----------------------------
+
+def _positions_by_name(names: Sequence[str], values: Sequence[float]) -> Triple | None:
+    if len(names) == 3 and tuple(names) == topics.JOINT_NAMES:  # the usual order: no lookup
+        out = (float(values[0]), float(values[1]), float(values[2])) if len(values) == 3 else None
+        if out is not None and math.isfinite(out[0] + out[1] + out[2]):
+            return out
+        return None
+    return _by_name(names, values)
+
+
+def feedback_from_cdr(data: bytes) -> controller_core.Feedback:
+    """The controller's Feedback from a JointState's CDR: positions rho1..rho3 (m) in any joint
+    order, None when a joint is missing or a value is not finite (lost feedback) or the bytes
+    are garbled."""
+    try:
+        msg = cdr.decode_joint_state(data)
+    except cdr.CdrError:
+        return controller_core.Feedback(0, None)
+    return controller_core.Feedback(msg.stamp_ns, _positions_by_name(msg.names, msg.position))
+
+
+def setpoint_command_from_cdr(data: bytes) -> controller_core.Command:
+    """A ToolSetpoint's CDR as a controller Command (garbled bytes: a command with no points, which
+    the controller refuses)."""
+    try:
+        msg = cdr.decode_tool_setpoint(data)
+    except cdr.CdrError:
+        return controller_core.Command(controller_core.CommandKind.SETPOINT, 0, "", ())
+    point = controller_core.CommandPoint(msg.x, msg.y, msg.beta, msg.feed_rate)
+    return controller_core.Command(controller_core.CommandKind.SETPOINT, msg.stamp_ns, msg.frame_id, (point,))
+
+
+def trajectory_command_from_cdr(data: bytes) -> controller_core.Command:
+    """A ToolTrajectory's CDR as a controller Command (time_from_start in s)."""
+    kind = controller_core.CommandKind.TRAJECTORY
+    try:
+        msg = cdr.decode_tool_trajectory(data)
+    except cdr.CdrError:
+        return controller_core.Command(kind, 0, "", ())
+    points = tuple(controller_core.CommandPoint(p.x, p.y, p.beta, p.feed_rate, p.time_from_start_ns * 1e-9)
+                   for p in msg.points)
+    return controller_core.Command(kind, msg.stamp_ns, msg.frame_id, points)
+
+
+def watchdog_verdict_from_cdr(data: bytes) -> controller_core.WatchdogVerdict | None:
+    """The watchdog's verdict (status, velocity scale, reason) from a SingularityMargins' CDR."""
+    try:
+        msg = cdr.decode_singularity_margins(data)
+    except cdr.CdrError:
+        return None
+    return controller_core.WatchdogVerdict(int(msg.status), float(msg.velocity_scale), msg.reason)
+
+
+def commanded_pose_from_cdr(data: bytes) -> tuple[int, Pose, Pose] | None:
+    """(stamp ns, reference tool pose, goal pose) of a ControllerState's CDR; None when garbled."""
+    try:
+        msg = cdr.decode_controller_state(data)
+    except cdr.CdrError:
+        return None
+    return msg.stamp_ns, msg.reference_tool, msg.goal_tool
+
+
+def joint_command_from_cdr(data: bytes) -> tuple[int, float, Triple, Triple] | None:
+    """(stamp ns, time_from_start s, positions m, velocities m/s) of the first point of a
+    JointTrajectory's CDR, in rho1..rho3 order; None when unusable (garbled, no point, missing
+    joints, non-finite)."""
+    try:
+        msg = cdr.decode_joint_trajectory(data)
+    except cdr.CdrError:
+        return None
+    if not msg.points:
+        return None
+    point = msg.points[0]
+    positions = _positions_by_name(msg.joint_names, point.positions)
+    if positions is None:
+        return None
+    velocities = (0.0, 0.0, 0.0) if not point.velocities else _positions_by_name(msg.joint_names,
+                                                                                  point.velocities)
+    if velocities is None:
+        return None
+    return msg.stamp_ns, point.time_from_start_ns * 1e-9, positions, velocities
+
+
+_JOINT_COMMAND = cdr.JointTrajectoryEncoder(topics.BASE_FRAME, topics.JOINT_NAMES)
+_CONTROLLER_STATE = cdr.ControllerStateEncoder(topics.BASE_FRAME, topics.JOINT_NAMES)
+
+
+def joint_command_cdr(stamp_ns: int, positions: Triple, velocities: Triple, period_s: float) -> bytes:
+    """CDR of the JointTrajectory of one control period (see joint_command)."""
+    return _JOINT_COMMAND.encode(stamp_ns, positions, velocities, round(period_s * 1e9))
+
+
+def controller_state_cdr(state: controller_core.ControllerState) -> bytes:
+    """CDR of a ControllerState message of the core's state."""
+    return _CONTROLLER_STATE.encode(
+        state.stamp_ns, reference_positions=state.reference_joints,
+        reference_velocities=state.joint_velocities, feedback_positions=state.feedback_joints,
+        error_positions=state.error_joints, reference_tool=state.reference_tool,
+        feedback_tool=state.feedback_tool, error_tool=state.error_tool, goal_tool=state.goal_tool,
+        mode=int(state.mode), status=int(state.status), reason=state.reason,
+        last_command_stamp_ns=state.last_command_stamp_ns, arrived=state.arrived)
+
+
+class JointStateEncoder:
+    """CDR of the plant's JointState (names rho1..rho3; m, m/s, N)."""
+
+    def __init__(self) -> None:
+        self._encoder = cdr.JointStateEncoder("", topics.JOINT_NAMES)
+
+    def encode(self, stamp_ns: int, positions: Sequence[float], velocities: Sequence[float],
+               efforts: Sequence[float]) -> bytes:
+        return self._encoder.encode(stamp_ns, positions, velocities, efforts)
+
+
+class ToolPoseEncoder:
+    """CDR of the measured tool pose as PoseStamped (see pose_stamped)."""
+
+    def __init__(self, psi: float) -> None:
+        self._encoder = cdr.PoseStampedEncoder(topics.BASE_FRAME)
+        self._axis = (math.cos(psi), math.sin(psi))
+
+    def encode(self, stamp_ns: int, pose: Pose) -> bytes:
+        x, y, beta = pose
+        s = math.sin(0.5 * beta)
+        return self._encoder.encode(stamp_ns, (float(x), float(y), 0.0),
+                                    (self._axis[0] * s, self._axis[1] * s, 0.0, math.cos(0.5 * beta)))
+
+
+_NAN_MARGINS = dict.fromkeys(("lambda_1", "lambda_2", "det_a", "serial_1", "serial_2", "m_a", "m_b"),
+                             math.nan)
+
+
+class MarginsEncoder:
+    """CDR of the watchdog's SingularityMargins of one source, with the thresholds in force."""
+
+    def __init__(self, source: str, thresholds: object, watchdog: object) -> None:
+        self._encoder = cdr.SingularityMarginsEncoder(topics.BASE_FRAME, source)
+        self._limits = dict(
+            lambda_min=float(thresholds.lambda_min), lambda_max=float(thresholds.lambda_max),
+            leg3_min=float(thresholds.leg3_min),
+            decelerate_threshold=float(watchdog.decelerate_threshold),
+            halt_threshold=float(watchdog.halt_threshold),
+            leaving_multiplier=float(watchdog.leaving_multiplier))
+
+    def encode(self, report: object) -> bytes:
+        """report: a watchdog_core.MarginReport."""
+        m = report.margins
+        values = _NAN_MARGINS if m is None else dict(
+            lambda_1=m.lambda_1, lambda_2=m.lambda_2, det_a=m.det_a, serial_1=m.serial_1,
+            serial_2=m.serial_2, m_a=m.m_a, m_b=m.m_b)
+        pose = report.pose or (math.nan, math.nan, math.nan)
+        return self._encoder.encode(
+            report.stamp_ns, x=float(pose[0]), y=float(pose[1]), beta=float(pose[2]),
+            margin=float(report.margin), binding=report.binding, velocity_scale=float(report.velocity_scale),
+            status=int(report.status), reason=report.reason, **values, **self._limits)

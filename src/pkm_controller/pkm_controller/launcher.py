@@ -53,6 +53,10 @@ class LaunchOptions:
     bag_path: str = ""
     params: dict[str, list[str]] = field(default_factory=dict)
     quiet: bool = False
+    rate_hz: float | None = None
+    """Control rate of the whole machine (Hz); None = the nodes' parameter files (500 Hz)."""
+    realtime_priority: int = 0
+    """SCHED_FIFO priority of the machine nodes' loop threads; 0 = the parameter files (none)."""
 
     def selected(self) -> list[str]:
         chosen = list(self.only) if self.only else list(NODES)
@@ -98,9 +102,26 @@ def ros_args(node: str, options: LaunchOptions) -> list[str]:
         args += ["-p", f"run_name:={options.run_name}"]
         if options.bag_path:
             args += ["-p", f"output_path:={Path(options.bag_path).resolve()}"]
+    args += [a for override in rate_overrides(node, options.rate_hz) for a in ("-p", override)]
+    if options.realtime_priority and node in ("controller", "watchdog", "plant"):
+        args += ["-p", f"realtime_priority:={int(options.realtime_priority)}"]
     for override in options.params.get(node, []):
         args += ["-p", override]
     return args
+
+
+def rate_overrides(node: str, rate_hz: float | None) -> list[str]:
+    """The parameters that set one machine-wide rate (Hz) on a node: the controller's control
+    rate, the watchdog's loop, the plant's loop (its model steps at least at 1 kHz)."""
+    if rate_hz is None:
+        return []
+    if node == "controller":
+        return [f"control_rate_hz:={float(rate_hz)}"]
+    if node == "watchdog":
+        return [f"loop_rate_hz:={float(rate_hz)}"]
+    if node == "plant":
+        return [f"publish_rate_hz:={float(rate_hz)}", f"plant_rate_hz:={max(1000.0, float(rate_hz))}"]
+    return []
 
 
 class Launcher:
@@ -230,30 +251,17 @@ class Launcher:
 # --- single-process mode ------------------------------------------------------------------------
 
 def _run_single_process(nodes: Sequence[str], ros_arguments: list[str]) -> None:
-    """Run the given machine nodes in this process, one executor."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-
+    """Run the given machine nodes in this process: one executor, one control loop stepping the
+    plant, then the watchdog, then the controller each period (LinuxCNC's servo thread order:
+    feedback, checks, command)."""
+    from pkm_controller.nodes._runner import run_nodes
     from pkm_controller.nodes.controller_node import ControllerNode
     from pkm_controller.nodes.plant_node import PlantNode
     from pkm_controller.nodes.watchdog_node import WatchdogNode
 
-    classes = {"controller": ControllerNode, "watchdog": WatchdogNode, "plant": PlantNode}
-    rclpy.init(args=[sys.argv[0], *ros_arguments])
-    executor = SingleThreadedExecutor()
-    started = []
-    try:
-        for name in nodes:
-            node = classes[name]()
-            started.append(node)
-            executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        for node in reversed(started):
-            node.destroy_node()
-        rclpy.try_shutdown()
+    classes = {"plant": PlantNode, "watchdog": WatchdogNode, "controller": ControllerNode}
+    run_nodes([classes[name] for name in ("plant", "watchdog", "controller") if name in nodes],
+              [sys.argv[0], *ros_arguments])
 
 
 if __name__ == "__main__":

@@ -151,7 +151,17 @@ class MachineClient:
     def wait_ready(self, timeout_s: float = 15.0, keys: Sequence[str] = ("state", "joints")) -> bool:
         """True once a message of every key has arrived and the publishers are matched."""
         return self.wait_for(lambda: all(self.get(k) is not None for k in keys)
-                             and self.setpoint_pub.get_subscription_count() > 0, timeout_s)
+                             and self._all_matched(self.setpoint_pub, topics.TOOL_SETPOINT.name), timeout_s)
+
+    def _all_matched(self, publisher: Any, topic: str) -> bool:
+        """True when the publisher has matched every subscriber the graph knows of (the controller
+        and, when one runs, the recorder), and at least one: a command published before a
+        subscriber matched is never delivered to it."""
+        matched = publisher.get_subscription_count()
+        return bool(matched > 0 and matched >= self.node.count_subscribers(topic))
+
+    def _wait_matched(self, publisher: Any, topic: str, timeout_s: float = 2.0) -> None:
+        self.wait_for(lambda: self._all_matched(publisher, topic), timeout_s, interval_s=0.005)
 
     def now(self) -> Any:
         return self.node.get_clock().now().to_msg()
@@ -161,6 +171,7 @@ class MachineClient:
     def send_setpoint(self, x: float, y: float, beta: float, *, feed: float = 0.0,
                       frame_id: str = topics.BASE_FRAME, stamp: Any = None) -> Any:
         """Publish one ToolSetpoint (m, m, rad, m/s); returns the stamp it carries."""
+        self._wait_matched(self.setpoint_pub, topics.TOOL_SETPOINT.name)
         stamp = self.now() if stamp is None else stamp
         self.setpoint_pub.publish(conversions.make_setpoint(x, y, beta, feed=feed, stamp=stamp,
                                                             frame_id=frame_id))
@@ -169,6 +180,7 @@ class MachineClient:
     def send_trajectory(self, waypoints: Sequence[tuple[float, float, float, float, float]], *,
                         frame_id: str = topics.BASE_FRAME) -> Any:
         """Publish one ToolTrajectory of (t s, x m, y m, beta rad, feed m/s); returns its stamp."""
+        self._wait_matched(self.trajectory_pub, topics.TOOL_TRAJECTORY.name)
         stamp = self.now()
         self.trajectory_pub.publish(conversions.make_trajectory(waypoints, stamp=stamp, frame_id=frame_id))
         return stamp

@@ -2,8 +2,9 @@
 
 - joints.png: joint commands (first point of each JointTrajectory) against measured
   `/joint_states`, metres.
-- tracking_error.png: command minus measurement per joint (command interpolated at the
-  measurement times), micrometres.
+- tracking_error.png: the controller's tracking error per joint (ControllerState.error_positions:
+  the reference in force at the feedback's stamp minus the feedback), micrometres, the same values
+  the run summary reports.
 - margins.png: the watchdog's combined margin against its decelerate and halt thresholds, the
   velocity amplification factors against the lambda band and the leg-3 margins against leg3_min,
   commanded and measured, with watchdog events (status changes of the margins, controller
@@ -11,6 +12,8 @@
 - tool_path.png: the measured tool path and the reference in the plane over the useful-workspace
   square of the machine file.
 
+Times are the messages' header stamps (s from the first one), not the recorder's receipt times:
+a recorder that fell behind for a moment must not look like a tracking error.
 Messages are decoded with `rosbags` from the definitions stored in the bag itself (no ROS
 environment needed); the bag may be unindexed (a linear scan is used).
 """
@@ -37,6 +40,8 @@ MARGINS = (topics.MARGINS_COMMANDED.name, topics.MARGINS_MEASURED.name)
 class RunSeries:
     """Time series of one run; times in s from the bag's first message."""
 
+    error_t: list[float] = field(default_factory=list)
+    error: list[list[float]] = field(default_factory=list)
     command_t: list[float] = field(default_factory=list)
     command: list[list[float]] = field(default_factory=list)
     measured_t: list[float] = field(default_factory=list)
@@ -78,10 +83,12 @@ def load_series(bag: Path) -> RunSeries:
             connections = [c for c in reader.connections if c.topic in wanted]
             t0: int | None = None
             for connection, log_time, raw in reader.messages(connections=connections):
-                t0 = log_time if t0 is None else t0
-                t = (log_time - t0) * 1e-9
                 msg: Any = reader.deserialize(raw, connection.msgtype)
                 topic = connection.topic
+                stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+                stamp_ns = stamp_ns or log_time  # an unstamped message: its receipt time
+                t0 = stamp_ns if t0 is None else t0
+                t = (stamp_ns - t0) * 1e-9
                 if topic == JOINT_COMMANDS and msg.points:
                     series.command_t.append(t)
                     series.command.append([float(v) for v in msg.points[0].positions])
@@ -92,6 +99,9 @@ def load_series(bag: Path) -> RunSeries:
                     series.pose_xy.append((float(msg.pose.position.x), float(msg.pose.position.y)))
                 elif topic == CONTROLLER_STATE:
                     series.reference_xy.append((float(msg.reference_tool[0]), float(msg.reference_tool[1])))
+                    if len(msg.error_positions) == 3:
+                        series.error_t.append(t)
+                        series.error.append([float(v) for v in msg.error_positions])
                     if msg.status != last_status.get(topic, 0):
                         series.events.append((t, f"controller status {msg.status}: {msg.reason}"))
                     last_status[topic] = int(msg.status)
@@ -167,18 +177,18 @@ def plot_bag(bag: str | Path, output_dir: str | Path | None = None,
         fig.suptitle("Joint command vs measured state")
         written.append(_save(fig, out / "joints.png"))
 
-        if len(cmd) > 1 and len(mea):
-            fig, ax = plt.subplots(figsize=(9, 4))
-            for j in range(3):
-                interpolated = np.interp(series.measured_t, series.command_t, cmd[:, j])
-                ax.plot(series.measured_t, (interpolated - mea[:, j]) * 1e6, label=names[j], linewidth=1.0)
-            _mark_events(ax, series.events)
-            ax.set_xlabel("time (s)")
-            ax.set_ylabel("command - measured (um)")
-            ax.set_title("Tracking error")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
-            written.append(_save(fig, out / "tracking_error.png"))
+    if series.error:
+        fig, ax = plt.subplots(figsize=(9, 4))
+        err = np.array(series.error)
+        for j in range(3):
+            ax.plot(series.error_t, err[:, j] * 1e6, label=names[j], linewidth=1.0)
+        _mark_events(ax, series.events)
+        ax.set_xlabel("time (s, header stamps)")
+        ax.set_ylabel("reference - measured (um)")
+        ax.set_title(f"Tracking error (controller state; max |e| {np.nanmax(np.abs(err)) * 1e6:.1f} um)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        written.append(_save(fig, out / "tracking_error.png"))
 
     if series.margins:
         fig, axes = plt.subplots(3, 1, sharex=True, figsize=(9, 8))

@@ -1,32 +1,59 @@
 # mypy: disable-error-code="no-untyped-call,attr-defined"
-"""What every pkm node shares: the Jazzy main() pattern, parameter helpers, a look-ahead pose.
+"""What every pkm node shares: the Jazzy main() pattern with the control loop, parameter helpers.
 
 Kept out of the node classes so that each node file holds one node and nothing else.
 """
 
 from __future__ import annotations
 
-import math
 import signal
 from collections.abc import Callable, Sequence
 from typing import Any
 
-Pose = tuple[float, float, float]
+
+def start_loop(nodes: Sequence[Any], name: str) -> Any:
+    """One ControlLoop stepping the realtime_step of each node (in order) at the first node's
+    period, or None when no node has one; the loop's statistics are attached to every node
+    (loop_stats) for its diagnostics."""
+    from pkm_controller.nodes._realtime import ControlLoop
+
+    stepped = [n for n in nodes if hasattr(n, "realtime_step")]
+    if not stepped:
+        return None
+    priority = max(int(getattr(n, "realtime_priority", 0)) for n in stepped)
+    loop = ControlLoop(stepped[0].period_s, [n.realtime_step for n in stepped], name=name,
+                       logger=stepped[0].get_logger(), realtime_priority=priority)
+    for node in stepped:
+        node.loop_stats = loop.stats
+    loop.start()
+    return loop
 
 
 def run_node(factory: Callable[[], Any], args: Sequence[str] | None = None) -> None:
-    """rclpy.init, spin one node, shut down cleanly on Ctrl-C, SIGTERM or external shutdown
-    (the demo_nodes_py pattern of Jazzy)."""
+    """rclpy.init, spin one node (its loop in its own thread), shut down cleanly on Ctrl-C,
+    SIGTERM or external shutdown (the demo_nodes_py pattern of Jazzy)."""
+    run_nodes([factory], args)
+
+
+def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None = None) -> None:
+    """Run nodes in this process: one executor for their rare work (services, parameters,
+    diagnostics), one ControlLoop stepping each node's period in the order given."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     # rclpy's default signal handlers (SignalHandlerOptions.ALL) turn SIGINT and SIGTERM into a
     # context shutdown, which ends the spin with ExternalShutdownException.
     rclpy.init(args=list(args) if args is not None else None)
-    node = None
+    nodes: list[Any] = []
+    loop = None
     try:
-        node = factory()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        for factory in factories:
+            node = factory()
+            nodes.append(node)
+            executor.add_node(node)
+        loop = start_loop(nodes, name="+".join(n.get_name() for n in nodes))
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -34,7 +61,9 @@ def run_node(factory: Callable[[], Any], args: Sequence[str] | None = None) -> N
         # clean-up short.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
+        if loop is not None:
+            loop.stop()  # before the entities it takes from are destroyed
+        for node in reversed(nodes):
             close = getattr(node, "close", None)
             if close is not None:
                 close()
@@ -77,22 +106,3 @@ def load_geometry(machine_file: str) -> Any:
     from pkm_controller.machine import load_machine
 
     return load_machine(machine_file or None)
-
-
-def lookahead_pose(reference: Pose, velocity: Pose, goal: Pose | None, horizon_s: float,
-                   min_step: float = 1e-3) -> Pose:
-    """The pose the reference moves to next, to tell approaching from leaving a singularity:
-    reference + velocity * horizon when moving, else a small step (min_step, m or rad) toward
-    the goal, else the reference itself."""
-    speed = math.sqrt(sum(v * v for v in velocity))
-    if speed * horizon_s > 1e-9:
-        return (reference[0] + velocity[0] * horizon_s, reference[1] + velocity[1] * horizon_s,
-                reference[2] + velocity[2] * horizon_s)
-    if goal is None:
-        return reference
-    delta = [g - r for g, r in zip(goal, reference, strict=True)]
-    distance = math.sqrt(sum(d * d for d in delta))
-    if distance < 1e-9:
-        return reference
-    step = min(min_step, distance) / distance
-    return (reference[0] + delta[0] * step, reference[1] + delta[1] * step, reference[2] + delta[2] * step)

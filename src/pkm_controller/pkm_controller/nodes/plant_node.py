@@ -1,11 +1,14 @@
 # mypy: disable-error-code="no-untyped-call,attr-defined"
 """Simulated plant node (pkm_plant): three prismatic servo axes plus the mechanism.
 
-A timer at plant_rate_hz (default 1 kHz) steps plant_model.PlantModel with the newest
-JointTrajectory point from the controller and publishes /joint_states (rho1..rho3: position m,
-velocity m/s, effort N = actuator forces balancing the tool load through the Jacobian transpose)
+Every period of its loop (publish_rate_hz, the machine's control rate) the node takes every
+JointTrajectory point the controller sent (raw CDR), queues each at its due time (header stamp +
+time_from_start) in plant_core.CommandScheduler, which steps plant_model.PlantModel (sub-steps at
+plant_rate_hz, default 1 kHz) up to real time, and publishes /joint_states (rho1..rho3: position
+m, velocity m/s, effort N = actuator forces balancing the tool load through the Jacobian transpose)
 and /pkm/tool_pose (geometry_msgs/PoseStamped in pkm_base: position (x, y, 0), orientation the
-rotation by beta about j = (cos psi, sin psi, 0)) from direct kinematics of the measured joints.
+rotation by beta about j = (cos psi, sin psi, 0)) from direct kinematics of the measured joints,
+both as CDR bytes stamped with the model time.
 
 Faults: a following error beyond its bound latches a fault naming the axis; the plant then stops
 all axes in a controlled way and holds, and reports ERROR on /diagnostics ("pkm_plant: axes",
@@ -16,19 +19,22 @@ run time: lost_feedback (joint_states carry NaN positions), stuck_axis (-1 none,
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import math
+import threading
 from typing import Any
 
+from geometry_msgs.msg import PoseStamped
+from pkm_interfaces.srv import ResetFaults
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 
-from pkm_controller import conversions, diagnostics, topics
+from pkm_controller import conversions, diagnostics, errors, kinematics, plant_core, plant_model, topics
+from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_all
 from pkm_controller.nodes._runner import declare, load_geometry, run_node
 
-# A tick later than this after the previous one (s) means the process was descheduled.
-_STALL_S = 0.02
 _FAULT_PARAMETERS = ("lost_feedback", "stuck_axis", "noise_std")
 
 
@@ -37,18 +43,10 @@ class PlantNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(topics.PLANT_NODE, **kwargs)
-        from geometry_msgs.msg import PoseStamped
-        from pkm_interfaces.srv import ResetFaults
-        from sensor_msgs.msg import JointState
-        from trajectory_msgs.msg import JointTrajectory
-
-        from pkm_controller import kinematics, plant_model
-
-        self._plant_model = plant_model
         machine_file = declare(self, "machine_file", "", "machine YAML file; empty = the default")
         rate = declare(self, "plant_rate_hz", 1000.0, "servo rate of the model (its integration step), Hz")
         publish_rate = declare(self, "publish_rate_hz", 500.0,
-                               "rate of the timer that steps the model and publishes joint_states and "
+                               "rate of the loop that steps the model and publishes joint_states and "
                                "tool_pose, Hz (<= plant_rate_hz; the model sub-steps at plant_rate_hz)")
         command_timeout = declare(self, "command_timeout_s", 0.1,
                                   "commands older than this bring the axes to a controlled stop, s")
@@ -63,10 +61,11 @@ class PlantNode(Node):
         stuck = declare(self, "stuck_axis", -1, "fault injection: index of a stuck axis, -1 none")
         noise = declare(self, "noise_std", 0.0, "fault injection: position noise, m")
         seed = declare(self, "seed", 0, "seed of the noise")
+        self.realtime_priority = declare(self, "realtime_priority", 0,
+                                         "SCHED_FIFO priority of the loop thread, 0 = none")
         if not (math.isfinite(rate) and 10.0 <= rate <= 10000.0):
-            from pkm_controller.errors import ConfigError
-            raise ConfigError(f"plant_rate_hz = {rate!r}: must be within [10, 10000] Hz")
-        self.period_s = 1.0 / rate
+            raise errors.ConfigError(f"plant_rate_hz = {rate!r}: must be within [10, 10000] Hz")
+        servo_period_s = 1.0 / rate
         self.geometry = load_geometry(machine_file)
         self.psi = float(self.geometry.psi)
         self.faults = plant_model.FaultInjection(lost_feedback=bool(lost), stuck_axis=int(stuck),
@@ -85,59 +84,50 @@ class PlantNode(Node):
                                          encoder_resolution=resolution,
                                          following_error_limit=following_limit)
                      for axis in base.axes)
-        self.config = dataclasses.replace(base, axes=axes, period_s=self.period_s,
+        self.config = dataclasses.replace(base, axes=axes, period_s=servo_period_s,
                                           command_timeout_s=command_timeout,
                                           tool_load=(float(load[0]), float(load[1]), float(load[2])),
                                           faults=self.faults)
         centre = self.geometry.workspace.center
         ik = kinematics.inverse_kinematics(self.geometry, centre[0], centre[1], 0.0)
         if ik.status != kinematics.Status.OK or ik.joints is None:
-            from pkm_controller.errors import ConfigError
-            raise ConfigError(f"the workspace centre is not reachable: {ik.reason}")
+            raise errors.ConfigError(f"the workspace centre is not reachable: {ik.reason}")
         self.model = plant_model.PlantModel(self.config, self.geometry, ik.joints)
-        self.input_wait_s = declare(
+        input_wait = declare(
             self, "input_wait_s", 0.5,
             "the simulation runs up to this far behind real time while it waits for commands, s")
+        self.scheduler = plant_core.CommandScheduler(
+            plant_core.SchedulerConfig(extrapolation_horizon_s=self.extrapolation_horizon_s,
+                                       input_wait_s=input_wait), self.model)
         # Model time (s) = ROS time - t_base; commands are dated by their header stamp plus
         # time_from_start, so that after either process was descheduled the plant replays them
         # in order instead of integrating a stretch with a stale one.
         self.t_base_ns = int(self.get_clock().now().nanoseconds)
-        self.sim_t = 0.0
-        self.last_tick_wall = 0.0
-        self.skipped = False
-        self.queue: collections.deque[tuple[float, Any, Any]] = collections.deque()
-        self.command_t = -math.inf
-        self.commands = 0
-        self.last_command: Any = None
-        self.held = False
+        self.lock = threading.Lock()  # the model between the loop and the executor's callbacks
         self.known_faults: tuple[Any, ...] = ()
+        self.joint_encoder = conversions.JointStateEncoder()
+        self.pose_encoder = conversions.ToolPoseEncoder(self.psi)
         self.rate_check = diagnostics.FrequencyStatus(min(publish_rate, rate), min(publish_rate, rate))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         stream = conversions.qos_profile(topics.STREAM_QOS)  # lossless at the plant rate
         self.joint_pub = self.create_publisher(JointState, topics.JOINT_STATES.name, stream)
         self.pose_pub = self.create_publisher(PoseStamped, topics.TOOL_POSE.name, stream)
-        # Every command is replayed in time order (see _tick): the deep stream queue.
-        self.create_subscription(JointTrajectory, topics.JOINT_COMMANDS.name, self._on_command, stream)
+        # Every command is replayed in time order: the deep stream queue, taken by the loop.
+        self.command_sub = self.create_subscription(JointTrajectory, topics.JOINT_COMMANDS.name, never_called,
+                                                    stream, raw=True, callback_group=TakenByLoop())
         self.create_service(ResetFaults, topics.PLANT_RESET_FAULTS[0], self._on_reset)
         self.updater = diagnostics.Updater(self, hardware_id=f"pkm/{self.geometry.name}/axes")
         self.updater.add("axes", self._diag_axes)
         self.updater.add("servo loop", self._diag_loop)
-        # Measured here: a 1 kHz timer plus the controller's 500 Hz commands saturated the plant's
-        # executor on a loaded 2-core host (one command taken per tick, a growing backlog), so
-        # the timer and the publications run at publish_rate_hz and the model sub-steps at 1 kHz.
-        self.publish_period_s = 1.0 / min(publish_rate, rate)
-        self.create_timer(self.publish_period_s, self._tick)
+        self.period_s = 1.0 / min(publish_rate, rate)  # the loop's period
         start = tuple(round(v, 5) for v in ik.joints)
         self.get_logger().info(f"plant rate {rate:g} Hz (publishing at {min(publish_rate, rate):g} Hz), "
                                f"start joints {start} m")
 
-    def _now(self) -> float:
-        """Model time of the last step (s since the node started, on the ROS clock)."""
-        return self.sim_t
-
-    def _wall(self) -> float:
-        return (int(self.get_clock().now().nanoseconds) - self.t_base_ns) * 1e-9
+    def _wall(self, now_ns: int) -> float:
+        """Model time (s) of a ROS time (ns)."""
+        return (now_ns - self.t_base_ns) * 1e-9
 
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
         changes: dict[str, Any] = {}
@@ -153,79 +143,37 @@ class PlantNode(Node):
                 return SetParametersResult(successful=False, reason="lost_feedback must be a bool")
             changes[p.name] = p.value
         self.faults = dataclasses.replace(self.faults, **changes)
-        self._apply_faults()
+        with self.lock:
+            self.model.set_faults(self.faults)
         self.get_logger().warning(f"fault injection now {self.faults}")
         return SetParametersResult(successful=True)
 
-    def _apply_faults(self) -> None:
-        setter = getattr(self.model, "set_faults", None)
-        if setter is not None:
-            setter(self.faults)
-        else:
-            self.model.config = dataclasses.replace(self.model.config, faults=self.faults)
-
-    def _on_command(self, msg: Any) -> None:
-        point = conversions.command_point(msg)
-        if point is None:
-            self.get_logger().warning("unusable joint command ignored (missing joints or non-finite)",
-                                      throttle_duration_sec=1.0)
-            return
-        due = ((conversions.time_to_ns(msg.header.stamp) - self.t_base_ns) * 1e-9
-               + conversions.duration_to_seconds(msg.points[0].time_from_start))
-        if conversions.time_to_ns(msg.header.stamp) == 0:
-            due = self._wall()  # an unstamped command is due on receipt
-        self.queue.append((due, point[0], point[1]))
-        self.commands += 1
-
-    def _apply(self, due: float, positions: Any, velocities: Any) -> None:
-        t = max(due, self.sim_t)
-        if t > self.sim_t:
-            self._step_to(t)
-        self.command_t = t
-        self.last_command = (positions, velocities)
-        self.held = False
-        self.model.command(positions, velocities, t)
-
-    def _step_to(self, t: float) -> Any:
-        """Integrate the model to t; past the extrapolation horizon of the last command, hold
-        its extrapolated position (dated so that the model's command timeout still runs from
-        the real command)."""
-        h = self.extrapolation_horizon_s
-        if not self.held and self.last_command is not None and t - self.command_t > h:
-            self.state = self.model.step(self.command_t + h)
-            positions, velocities = self.last_command
-            held = tuple(p + v * h for p, v in zip(positions, velocities, strict=True))
-            self.model.command(held, (0.0, 0.0, 0.0), self.command_t + h)
-            self.held = True
-        self.state = self.model.step(t)
-        self.sim_t = max(self.sim_t, t)
-        return self.state
-
     def _on_reset(self, request: Any, response: Any) -> Any:
-        ok, message = self.model.reset_faults()
+        with self.lock:
+            ok, message = self.model.reset_faults()
         response.success, response.message = bool(ok), message
         self.known_faults = ()
         self.updater.force_update()
         return response
 
-    def _tick(self) -> None:
+    # --- the loop period ---------------------------------------------------------------------
+
+    def realtime_step(self, now_ns: int) -> None:
+        """Queue the commands that arrived, run the model to now, publish the measured state."""
         self.rate_check.tick()
-        wall = self._wall()
-        if wall - self.last_tick_wall > _STALL_S and not self.skipped:
-            # This process was descheduled: the executor runs timers before subscriptions, so
-            # let the commands that queued up meanwhile arrive before integrating the gap.
-            self.skipped = True
-            return
-        self.skipped = False
-        self.last_tick_wall = wall
-        # Run up to real time, but no further than the newest command's due time while
-        # commands are late by less than input_wait_s; a controller that is gone for longer
-        # leaves the plant in real time, where the model's command timeout stops the axes.
-        newest = self.queue[-1][0] if self.queue else self.command_t
-        target = min(wall, max(newest, wall - self.input_wait_s))
-        while self.queue and self.queue[0][0] <= target:
-            self._apply(*self.queue.popleft())
-        state = self._step_to(max(target, self.sim_t))
+        scheduler = self.scheduler
+        for data in take_all(self.command_sub):
+            command = conversions.joint_command_from_cdr(data)
+            if command is None:
+                self.get_logger().warning("unusable joint command ignored (missing joints or non-finite)",
+                                          throttle_duration_sec=1.0)
+                continue
+            stamp_ns, offset_s, positions, velocities = command
+            # An unstamped command is due on receipt.
+            due = self._wall(stamp_ns) + offset_s if stamp_ns else self._wall(now_ns)
+            scheduler.push(due, positions, velocities)
+        with self.lock:
+            state = scheduler.update(self._wall(now_ns))
         if tuple(state.faults) != self.known_faults:
             new = [f for f in state.faults if f not in self.known_faults]
             self.known_faults = tuple(state.faults)
@@ -234,15 +182,16 @@ class PlantNode(Node):
             if new:
                 self.updater.force_update()  # the controller learns of the fault now, not in 1 s
         # Stamped with the model time: the controller compares it with its reference at that time.
-        stamp = conversions.ns_to_time(self.t_base_ns + round(self.sim_t * 1e9))
+        stamp_ns = self.t_base_ns + round(scheduler.sim_t * 1e9)
         # Lost feedback: NaN positions, what a broken encoder gives.
         positions = state.positions if state.feedback_valid else (math.nan, math.nan, math.nan)
-        self.joint_pub.publish(conversions.joint_state(stamp, positions, state.velocities, state.efforts))
+        self.joint_pub.publish(self.joint_encoder.encode(stamp_ns, positions, state.velocities,
+                                                         state.efforts))
         if state.feedback_valid and state.pose is not None and all(math.isfinite(v) for v in state.pose):
-            self.pose_pub.publish(conversions.pose_stamped(tuple(state.pose), self.psi, stamp))
+            self.pose_pub.publish(self.pose_encoder.encode(stamp_ns, state.pose))
 
     def _diag_axes(self, status: diagnostics.StatusBuilder) -> None:
-        state = self.state
+        state = self.scheduler.state
         if state is None:
             status.summary(diagnostics.STALE, "not started")
             return
@@ -253,7 +202,7 @@ class PlantNode(Node):
             status.summary(diagnostics.ERROR, "feedback lost (fault injection)")
         elif state.stopping:
             status.summary(diagnostics.WARN, "commands stale: controlled stop")
-        age = self._now() - self.command_t
+        age = self.scheduler.sim_t - self.scheduler.command_t
         status.add("command age [s]", round(age, 4) if math.isfinite(age) else "never")
         for name, pos, vel, err, eff in zip(topics.JOINT_NAMES, state.positions, state.velocities,
                                              state.following_errors, state.efforts, strict=True):
@@ -267,7 +216,12 @@ class PlantNode(Node):
 
     def _diag_loop(self, status: diagnostics.StatusBuilder) -> None:
         self.rate_check.run(status)
-        status.add("commands received [-]", self.commands)
+        status.add("commands received [-]", self.scheduler.commands)
+        status.add("commands queued [-]", self.scheduler.queued)
+        loop = getattr(self, "loop_stats", None)
+        if loop is not None:
+            status.add("periods skipped [-]", loop.skipped)
+            status.add("max lateness [s]", loop.max_late_s)
 
 
 def main(args: list[str] | None = None) -> None:

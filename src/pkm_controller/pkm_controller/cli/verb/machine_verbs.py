@@ -35,6 +35,14 @@ def _finite(value: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number: {value!r}") from None
 
 
+def _rate(value: str) -> float:
+    """A control rate from the command line: a finite number of Hz in [1, 5000]."""
+    rate = _finite(value)
+    if not 1.0 <= rate <= 5000.0:
+        raise argparse.ArgumentTypeError(f"{value} Hz: the control rate must be within [1, 5000] Hz")
+    return rate
+
+
 def _client(name: str, streams: tuple[str, ...] | None = None) -> Any:
     """A MachineClient; streams = None subscribes to every stream (watch), ("state",) to the
     controller state only (move, run, demo: what they follow, and nothing more to process)."""
@@ -82,13 +90,20 @@ class UpVerb(Verb):
         parser.add_argument("--bag", default="", help="bag path (default bags/<UTC time>_<run name>.mcap)")
         parser.add_argument("--no-record", action="store_true", help="do not start the recorder")
         parser.add_argument("--ready-timeout", type=float, default=20.0, help="seconds to wait for the nodes")
+        parser.add_argument("--rate", type=_rate, default=None, metavar="HZ",
+                            help="control rate of the whole machine, Hz (default: the nodes' parameter "
+                                 "files, 500 Hz)")
+        parser.add_argument("--realtime-priority", type=int, default=0, metavar="N",
+                            help="run the control loops under SCHED_FIFO priority N (1-99; needs the "
+                                 "privilege, e.g. root or CAP_SYS_NICE; default: off)")
 
     def main(self, args: argparse.Namespace) -> int:
         from pkm_controller.launcher import Launcher, LaunchOptions
 
         options = LaunchOptions(machine_file=args.machine, only=args.only,
                                 single_process=args.single_process, record=not args.no_record,
-                                run_name=args.run_name, bag_path=args.bag)
+                                run_name=args.run_name, bag_path=args.bag, rate_hz=args.rate,
+                                realtime_priority=args.realtime_priority)
         # The handler only records the signal: anything that takes a lock (threading.Event.set)
         # can deadlock when the signal lands while the main thread holds that lock. SIGTERM is
         # turned into the same clean stop as Ctrl-C.
@@ -457,14 +472,14 @@ def summarise_bag(bag: str) -> dict[str, Any]:
     from pkm_interfaces.msg import ControllerState, SingularityMargins
     from rclpy.serialization import deserialize_message
 
-    from pkm_controller import topics
+    from pkm_controller import conversions, topics
     from pkm_controller.bag.reader import read_bag
 
     wanted = {topics.CONTROLLER_STATE.name, topics.MARGINS_COMMANDED.name, topics.MARGINS_MEASURED.name}
     raw, report = read_bag(bag, wanted)
     types = {topics.CONTROLLER_STATE.name: ControllerState, topics.MARGINS_COMMANDED.name: SingularityMargins,
              topics.MARGINS_MEASURED.name: SingularityMargins}
-    t0 = raw[0].log_time if raw else 0
+    t0: int | None = None
     xy_errors: list[float] = []
     beta_errors: list[float] = []
     joint_errors: list[float] = []
@@ -479,7 +494,10 @@ def summarise_bag(bag: str) -> dict[str, Any]:
         topic = message.channel.topic
         msg = deserialize_message(message.data, types[topic])
         counts[topic] += 1
-        t = (message.log_time - t0) * 1e-9
+        # Header stamps, as the figures use (the recorder's receipt time lags when it stalls).
+        stamp_ns = conversions.time_to_ns(msg.header.stamp) or message.log_time
+        t0 = stamp_ns if t0 is None else t0
+        t = (stamp_ns - t0) * 1e-9
         if topic == topics.CONTROLLER_STATE.name:
             ex, ey, eb = (float(v) for v in msg.error_tool)
             if all(math.isfinite(v) for v in (ex, ey, eb)):
@@ -523,7 +541,7 @@ def summarise_bag(bag: str) -> dict[str, Any]:
     def rms(values: list[float]) -> float:
         return math.sqrt(sum(v * v for v in values) / len(values)) if values else math.nan
 
-    duration = (raw[-1].log_time - t0) * 1e-9 if raw else 0.0
+    duration = (raw[-1].log_time - raw[0].log_time) * 1e-9 if raw else 0.0
     return {
         "bag": bag, "complete": report.complete, "duration_s": duration, "counts": counts,
         "xy_error_max": max(xy_errors, default=math.nan), "xy_error_rms": rms(xy_errors),

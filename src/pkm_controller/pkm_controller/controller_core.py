@@ -1,0 +1,578 @@
+"""The IK controller's decisions, ROS-free: one object stepped once per control period.
+
+`ControllerCore.update(now_ns, inputs)` is the controller's servo cycle, after ros2_control's
+`update(time, period)` and LinuxCNC's motion module. It takes plain inputs (the commands that
+arrived since the last period, the newest joint feedback, the newest watchdog verdict, a plant
+fault) and returns plain outputs (the joint command of this period and the controller state). The
+node around it only converts messages, keeps the parameters and publishes; tests step it with a
+made-up clock in one process.
+
+One period, as named steps (see `update`):
+1. read inputs: feedback (direct kinematics once), watchdog verdict, plant fault;
+2. accept commands: each new setpoint or trajectory is validated in arrival order (frame, stamp
+   age, feed, every point through safety.check_setpoint); a refusal holds the machine;
+3. fault checks: stale feedback holds; the following error against the reference that was in
+   force at the feedback's stamp faults (LinuxCNC: beyond the bound motion stops, the joint is
+   named);
+4. compose the velocity scale: the watchdog's (with its timeout), the controller's own hysteresis
+   monitor (defence in depth), fault and disable;
+5. next command: step the limiter (catching up a late period) and check the new pose once
+   (safety.check_pose: workspace, beta range, IK, joint travel, margin); a pose that fails is never
+   sent: the reference stays on the last good one;
+6. status and mode, by priority: fault, disabled, refusal, watchdog halt, motion.
+
+Times: now_ns is the clock of the header stamps (ns); timeouts are measured on it.
+Units: m, rad, s.
+"""
+
+from __future__ import annotations
+
+import bisect
+import enum
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from pkm_controller import errors
+from pkm_controller.kinematics import Geometry, Status, direct_kinematics, margins
+from pkm_controller.safety import (
+    CommandStatus,
+    HysteresisMonitor,
+    WatchdogConfig,
+    WatchdogStatus,
+    check_pose,
+    check_setpoint,
+    combined_margin,
+)
+from pkm_controller.trajectory import CartesianLimiter, LimiterConfig, LimiterStep, Waypoint
+
+Vec3 = tuple[float, float, float]
+
+JOINT_NAMES: tuple[str, str, str] = ("rho1", "rho2", "rho3")
+"""Joint order of every joint vector here (the prismatic actuators, m)."""
+
+MIN_SCALE = 0.02
+"""A velocity scale below this counts as a halt: the watchdog's scale falls linearly to 0 at the
+halt threshold, so the margin would approach it only asymptotically."""
+
+
+class ControllerMode(enum.IntEnum):
+    """What the controller is doing; same values as the MODE_* constants of ControllerState.msg."""
+
+    DISABLED = 0
+    HOLD = 1
+    SETPOINT = 2
+    TRAJECTORY = 3
+    HALTED = 4
+    FAULT = 5
+
+
+class CommandKind(enum.Enum):
+    SETPOINT = "setpoint"
+    TRAJECTORY = "trajectory"
+
+
+@dataclass(frozen=True, slots=True)
+class CommandPoint:
+    """One target of a command: (x m, y m, beta rad), feed (m/s, 0 = default), and for a
+    trajectory waypoint its time from the command's stamp (s)."""
+
+    x: float
+    y: float
+    beta: float
+    feed: float
+    time_from_start_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """A tool setpoint (one point) or trajectory (its waypoints) as it arrived.
+    stamp_ns: header stamp (0 = "now", as `ros2 topic pub` sends); frame_id: header frame."""
+
+    kind: CommandKind
+    stamp_ns: int
+    frame_id: str
+    points: tuple[CommandPoint, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class Feedback:
+    """Measured joints (m) stamped stamp_ns; positions None = unusable (lost feedback, NaN)."""
+
+    stamp_ns: int
+    positions: Vec3 | None
+
+
+@dataclass(frozen=True, slots=True)
+class WatchdogVerdict:
+    """The watchdog's newest verdict on the commanded pose: status (safety.WatchdogStatus value),
+    velocity scale in [0, 1], reason."""
+
+    status: int
+    velocity_scale: float
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerInputs:
+    """What arrived since the last period; None = nothing new."""
+
+    commands: Sequence[Command] = ()
+    feedback: Feedback | None = None
+    watchdog: WatchdogVerdict | None = None
+    plant_fault: str = ""
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The controller's parameters (plain struct, validated here).
+
+    period_s: control period (s). command_timeout_s: a command stamped longer ago than this is
+    refused as stale (s). require_watchdog: halt when no watchdog verdict came within
+    watchdog_timeout_s (s). following_error_limit: feedback vs the reference at its stamp, per
+    joint, beyond which the controller faults (m). arrival_feedback_tolerance: feedback within
+    this of the reference counts as arrived (m). feedback_timeout_s: joint feedback silence that
+    holds the machine (s). start_enabled: motion enabled at start. max_catch_up_s: a late period
+    catches up at most this much limiter time (s); beyond, the reference slows down in real time
+    instead of jumping. history_s: how long references are kept for the time-aligned following
+    error (s). lookahead_s: horizon of the look-ahead pose of the own monitor (s, at the
+    reference's speed; at least 1 mm).
+    """
+
+    period_s: float = 0.002
+    command_timeout_s: float = 0.5
+    require_watchdog: bool = True
+    watchdog_timeout_s: float = 0.5
+    following_error_limit: float = 0.05
+    arrival_feedback_tolerance: float = 5e-5
+    feedback_timeout_s: float = 0.2
+    start_enabled: bool = True
+    max_catch_up_s: float = 0.01
+    history_s: float = 2.0
+    lookahead_s: float = 0.02
+    limiter: LimiterConfig = field(default_factory=LimiterConfig)
+    watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
+
+    def __post_init__(self) -> None:
+        positive = {"period_s": self.period_s, "command_timeout_s": self.command_timeout_s,
+                    "watchdog_timeout_s": self.watchdog_timeout_s,
+                    "following_error_limit": self.following_error_limit,
+                    "arrival_feedback_tolerance": self.arrival_feedback_tolerance,
+                    "feedback_timeout_s": self.feedback_timeout_s, "max_catch_up_s": self.max_catch_up_s,
+                    "history_s": self.history_s, "lookahead_s": self.lookahead_s}
+        for name, value in positive.items():
+            if not (math.isfinite(value) and value > 0.0):
+                raise errors.ConfigError(f"controller {name} = {value!r}: must be a finite number > 0")
+        if abs(self.limiter.period_s - self.period_s) > 1e-12:
+            raise errors.ConfigError(f"limiter period {self.limiter.period_s} s differs from the "
+                                     f"control period {self.period_s} s")
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerState:
+    """The controller's state of one period (what ControllerState.msg carries).
+
+    reference_joints (m), joint_velocities (m/s): the command of this period; feedback_joints (m);
+    error_joints: reference at the feedback's stamp minus feedback (m); reference_tool,
+    feedback_tool, error_tool, goal_tool: (x m, y m, beta rad); mode, status, reason; the stamp of
+    the last command handled (ns) and whether the machine has arrived.
+    """
+
+    stamp_ns: int
+    reference_joints: Vec3
+    joint_velocities: Vec3
+    feedback_joints: Vec3
+    error_joints: Vec3
+    reference_tool: Vec3
+    feedback_tool: Vec3
+    error_tool: Vec3
+    goal_tool: Vec3
+    mode: ControllerMode
+    status: CommandStatus
+    reason: str
+    last_command_stamp_ns: int
+    arrived: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """Something a person should read in the log: severity "info", "warning" or "error"."""
+
+    severity: str
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerOutputs:
+    """state: None until the first usable feedback (nothing is commanded before it).
+    events: refusals, faults and halts of this period, for the log and the diagnostics."""
+
+    state: ControllerState | None
+    events: tuple[Event, ...] = ()
+
+
+_NAN3: Vec3 = (math.nan, math.nan, math.nan)
+_ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+
+class ControllerCore:
+    """The IK controller (see the module docstring). Not thread-safe: one caller at a time."""
+
+    def __init__(self, config: ControllerConfig, geometry: Geometry, *, base_frame: str) -> None:
+        self.config = config
+        self.geometry = geometry
+        self.base_frame = base_frame
+        self.monitor = HysteresisMonitor(config.watchdog)
+        self.limiter: CartesianLimiter | None = None  # built on the first feedback: no jump at start
+        self.enabled = bool(config.start_enabled)
+        self.fault_reason = ""
+        self.command_status = CommandStatus.OK
+        self.command_reason = ""
+        self.last_command_stamp_ns = 0
+        self.motion_mode = ControllerMode.HOLD
+        self.halt_reason = ""  # why the scale is 0 this period ("" = not halted)
+        self.refusals = 0
+        self.watchdog_scale = 1.0
+        self.feedback_joints: Vec3 | None = None
+        self.feedback_pose: Vec3 | None = None
+        self.feedback_stamp_ns = 0
+        self.feedback_t_ns: int | None = None
+        self.watchdog_verdict: WatchdogVerdict | None = None
+        self.watchdog_t_ns: int | None = None
+        self.reference: Vec3 | None = None
+        self.reference_joints: Vec3 | None = None
+        self.reference_velocity: Vec3 = _ZERO3
+        self.joint_velocity: Vec3 = _ZERO3
+        self.reference_margin = math.nan  # combined margin of the reference (from its check)
+        self.goal: Vec3 | None = None
+        self.arrived = False
+        self._step_clock_ns = 0
+        self._history_stamps: list[int] = []
+        self._history: list[tuple[Vec3, Vec3]] = []  # (reference joints m, reference tool)
+        self._history_max = max(16, round(config.history_s / config.period_s))
+        self._events: list[Event] = []
+
+    # --- requests (services) ---------------------------------------------------------------
+
+    def set_enabled(self, enable: bool) -> str:
+        """Enable or disable motion; disabling decelerates to rest and holds. Returns a message."""
+        self.enabled = bool(enable)
+        if not self.enabled and self.limiter is not None:
+            self.limiter.hold()
+        return "enabled" if self.enabled else "disabled: holding"
+
+    def halt(self) -> str:
+        """Stop the current motion: decelerate to rest and hold."""
+        if self.limiter is not None:
+            self.limiter.hold()
+        self.goal = self.reference
+        return "halting: decelerating to rest and holding"
+
+    def reset_faults(self) -> tuple[bool, str]:
+        """Clear a fault and hold at the measured pose; (False, why) without valid feedback."""
+        if self.limiter is None or self.feedback_pose is None:
+            return False, "no valid feedback: cannot reset"
+        self.fault_reason = ""
+        self.monitor.reset()
+        self._hold_at(self.feedback_pose)
+        return True, "faults cleared; holding at the measured pose"
+
+    # --- the control period ----------------------------------------------------------------
+
+    def update(self, now_ns: int, inputs: ControllerInputs) -> ControllerOutputs:
+        """One control period at time now_ns (ns on the stamps' clock)."""
+        self._events = []
+        self._read_inputs(now_ns, inputs)
+        if self.limiter is None and not self._start(now_ns):
+            for command in inputs.commands:
+                self._events.append(Event("warning", f"{command.kind.value} ignored: no joint feedback yet"))
+            return ControllerOutputs(None, tuple(self._events))
+        for command in inputs.commands:
+            self._accept_command(now_ns, command)
+        feedback_stale = self._check_faults(now_ns)
+        scale = self._compose_scale(now_ns, feedback_stale)
+        self._next_command(now_ns, scale, feedback_stale)
+        return ControllerOutputs(self._state(now_ns), tuple(self._events))
+
+    # 1. inputs ------------------------------------------------------------------------------
+
+    def _read_inputs(self, now_ns: int, inputs: ControllerInputs) -> None:
+        feedback = inputs.feedback
+        if feedback is not None and feedback.positions is not None:
+            fk = direct_kinematics(self.geometry, *feedback.positions)
+            self.feedback_joints = feedback.positions
+            self.feedback_pose = fk.pose if fk.status == Status.OK else None
+            self.feedback_stamp_ns = feedback.stamp_ns
+            self.feedback_t_ns = now_ns
+        if inputs.watchdog is not None:
+            self.watchdog_verdict = inputs.watchdog
+            self.watchdog_t_ns = now_ns
+            scale = inputs.watchdog.velocity_scale
+            self.watchdog_scale = scale if math.isfinite(scale) else 0.0
+        if inputs.plant_fault and not self.fault_reason:
+            self._fault(f"plant fault: {inputs.plant_fault}")
+
+    def _start(self, now_ns: int) -> bool:
+        """Build the limiter at the first valid feedback, so that the start has no jump."""
+        if self.feedback_joints is None or self.feedback_pose is None:
+            return False
+        self.limiter = CartesianLimiter(self.config.limiter, self.geometry, self.feedback_pose)
+        self.reference = self.feedback_pose
+        self.reference_joints = self.feedback_joints
+        self.goal = self.feedback_pose
+        self._step_clock_ns = now_ns
+        self._measure_reference_margin()
+        return True
+
+    def _measure_reference_margin(self) -> None:
+        """Combined margin of the reference where no step check gave it (start, reset)."""
+        assert self.reference is not None
+        m = margins(self.geometry, *self.reference)
+        self.reference_margin = (combined_margin(m, self.geometry.thresholds)[0] if m is not None
+                                 else -math.inf)
+
+    # 2. commands ----------------------------------------------------------------------------
+
+    def _accept_command(self, now_ns: int, command: Command) -> None:
+        assert self.limiter is not None
+        if not self.enabled:
+            self._refuse(command, CommandStatus.REFUSED_DISABLED, "motion is disabled (call enable)")
+            return
+        if self.fault_reason:
+            self._refuse(command, CommandStatus.FAULT, f"faulted: {self.fault_reason} (call reset_faults)")
+            return
+        if not command.points:
+            self._refuse(command, CommandStatus.REFUSED_NON_FINITE, "trajectory has no points")
+            return
+        age = None if command.stamp_ns == 0 else (now_ns - command.stamp_ns) * 1e-9
+        trajectory = command.kind is CommandKind.TRAJECTORY
+        for index, point in enumerate(command.points):
+            where = f"waypoint {index}: " if trajectory else ""
+            # The feed is an input too: refused here, so that no bad value reaches the limiter.
+            if not (math.isfinite(point.feed) and point.feed >= 0.0):
+                self._refuse(command, CommandStatus.REFUSED_NON_FINITE,
+                             where + f"feed_rate = {point.feed!r} m/s: must be finite and >= 0")
+                return
+            if trajectory and not math.isfinite(point.time_from_start_s):
+                self._refuse(command, CommandStatus.REFUSED_NON_FINITE,
+                             where + f"time_from_start = {point.time_from_start_s!r} s is not finite")
+                return
+            verdict = check_setpoint(
+                self.geometry, point.x, point.y, point.beta, frame_id=command.frame_id,
+                expected_frame=self.base_frame, stamp_age_s=age, max_age_s=self.config.command_timeout_s,
+                watchdog=self.config.watchdog)
+            if verdict.status != CommandStatus.OK:
+                self._refuse(command, verdict.status, where + verdict.reason)
+                return
+        last = command.points[-1]
+        if trajectory:
+            self.limiter.set_path([Waypoint(p.time_from_start_s, p.x, p.y, p.beta, p.feed)
+                                   for p in command.points])
+            self.motion_mode = ControllerMode.TRAJECTORY
+        else:
+            self.limiter.set_goal(last.x, last.y, last.beta, feed=last.feed)
+            self.motion_mode = ControllerMode.SETPOINT
+        self.goal = (last.x, last.y, last.beta)
+        self.command_status, self.command_reason = CommandStatus.OK, ""
+        self.last_command_stamp_ns = command.stamp_ns
+
+    def _refuse(self, command: Command, status: CommandStatus, reason: str) -> None:
+        self.command_status, self.command_reason = status, reason
+        self.last_command_stamp_ns = command.stamp_ns
+        self.refusals += 1
+        if self.limiter is not None:
+            self.limiter.hold()  # a refusal stops the current move: the machine holds
+            self.goal = self.reference
+        self._events.append(Event("warning", f"command refused: {reason}"))
+
+    # 3. faults ------------------------------------------------------------------------------
+
+    def _check_faults(self, now_ns: int) -> bool:
+        """Following error against the reference in force at the feedback's stamp (DDS delivery
+        on a loaded host lags by milliseconds, which is not the axis's error); returns whether
+        the feedback is stale."""
+        age_s = math.inf if self.feedback_t_ns is None else (now_ns - self.feedback_t_ns) * 1e-9
+        feedback_stale = age_s > self.config.feedback_timeout_s
+        if self.fault_reason or feedback_stale or self.feedback_joints is None:
+            return feedback_stale
+        aligned = self._reference_at(self.feedback_stamp_ns)
+        if aligned is None:
+            return feedback_stale
+        limit = self.config.following_error_limit
+        for name, ref, meas in zip(JOINT_NAMES, aligned[0], self.feedback_joints, strict=True):
+            if abs(ref - meas) > limit:
+                self._fault(f"following error on {name}: {abs(ref - meas):.4g} m > {limit:g} m")
+                break
+        return feedback_stale
+
+    def _fault(self, reason: str) -> None:
+        self.fault_reason = reason
+        if self.limiter is not None and self.feedback_pose is not None:
+            # As LinuxCNC on a following error: motion stops and the command takes the measured
+            # position, so the axes hold where they are and the plant's fault can be reset.
+            self._hold_at(self.feedback_pose)
+        elif self.limiter is not None:
+            self.limiter.hold()
+        self._events.append(Event("error", reason))
+
+    def _hold_at(self, pose: Vec3) -> None:
+        assert self.limiter is not None
+        self.limiter.reset(pose)
+        self.reference = pose
+        self.reference_joints = self.limiter.joints
+        self.reference_velocity = _ZERO3
+        self.joint_velocity = _ZERO3
+        self.goal = pose
+        self._measure_reference_margin()
+
+    # 4. scale -------------------------------------------------------------------------------
+
+    def _watchdog_scale(self, now_ns: int) -> tuple[float, str]:
+        """The velocity scale the watchdog allows, and why it is below 1 ("" when it is 1)."""
+        if not self.config.require_watchdog:
+            return 1.0, ""
+        verdict = self.watchdog_verdict
+        if verdict is None or self.watchdog_t_ns is None or \
+                (now_ns - self.watchdog_t_ns) * 1e-9 > self.config.watchdog_timeout_s:
+            return 0.0, "watchdog silent"
+        if verdict.status in (WatchdogStatus.STALE_INPUT, WatchdogStatus.INVALID_INPUT, WatchdogStatus.HALT):
+            return 0.0, f"watchdog: {verdict.reason}"
+        scale = max(0.0, min(1.0, self.watchdog_scale))
+        if scale < MIN_SCALE:
+            return 0.0, f"watchdog: {verdict.reason} (scale {scale:.3f})"
+        return scale, ""
+
+    def _own_scale(self) -> tuple[float, str]:
+        """The controller's own hysteresis decision on its reference and a look-ahead pose."""
+        assert self.limiter is not None and self.reference is not None
+        speed = math.sqrt(sum(v * v for v in self.reference_velocity))
+        ahead = self.limiter.lookahead(max(speed * self.config.lookahead_s, 1e-3))
+        m_next = margins(self.geometry, *ahead)
+        thresholds = self.geometry.thresholds
+        next_margin = combined_margin(m_next, thresholds)[0] if m_next is not None else math.nan
+        decision = self.monitor.update(self.reference_margin, next_margin)
+        own = decision.velocity_scale if decision.velocity_scale >= MIN_SCALE else 0.0
+        return own, (f"controller monitor: {decision.reason}" if own <= 0.0 else "")
+
+    def _compose_scale(self, now_ns: int, feedback_stale: bool) -> float:
+        scale, why = self._watchdog_scale(now_ns)
+        if feedback_stale:
+            scale, why = 0.0, "joint_states stale"
+        own, own_why = self._own_scale()
+        if own < scale:
+            scale = own
+            if own <= 0.0:
+                why = own_why
+        if self.fault_reason or not self.enabled:
+            scale = 0.0
+        self.halt_reason = why if scale <= 0.0 else ""
+        return scale
+
+    # 5. next command ------------------------------------------------------------------------
+
+    def _next_command(self, now_ns: int, scale: float, feedback_stale: bool) -> None:
+        """Step the limiter, catching up when this period came late, so that the reference keeps
+        real time and the velocity feed-forward the plant extrapolates with stays true."""
+        assert self.limiter is not None
+        period_ns = self.config.period_s * 1e9
+        due = int((now_ns - self._step_clock_ns) / period_ns + 0.5)
+        max_steps = max(1, round(self.config.max_catch_up_s / self.config.period_s))
+        steps = max(1, min(max_steps, due))
+        if due > max_steps:
+            self._step_clock_ns = now_ns
+        else:
+            self._step_clock_ns += round(steps * period_ns)
+        step: LimiterStep | None = None
+        for _ in range(steps):
+            step = self.limiter.step(scale)
+            if not self._accept_step(step):
+                break
+        assert step is not None and self.reference_joints is not None and self.feedback_joints is not None
+        tolerance = self.config.arrival_feedback_tolerance
+        self.arrived = bool(step.arrived) and not feedback_stale and all(
+            abs(r - m) <= tolerance for r, m in zip(self.reference_joints, self.feedback_joints, strict=True))
+        self._remember(now_ns)
+
+    def _accept_step(self, step: LimiterStep) -> bool:
+        """Check the limiter's next pose once (workspace, beta range, IK, joint travel, margin);
+        take it as the reference, or stop on the last good one."""
+        assert self.limiter is not None and self.reference is not None
+        pose = step.pose
+        verdict = check_pose(self.geometry, pose[0], pose[1], pose[2], self.config.watchdog)
+        if verdict.status != CommandStatus.OK or verdict.joints is None:
+            # The last line of defence: never send a pose that fails the checks; stop on the last
+            # good one (an abrupt stop, but inside every limit).
+            self.limiter.reset(self.reference)
+            self.reference_velocity = _ZERO3
+            self.joint_velocity = _ZERO3
+            if not self.halt_reason:
+                self.halt_reason = f"next pose refused: {verdict.reason}"
+            return False
+        self.reference = pose
+        self.reference_joints = verdict.joints
+        self.reference_velocity = step.velocity
+        self.joint_velocity = step.joint_velocities
+        self.reference_margin = verdict.margin if verdict.margin is not None else math.nan
+        return True
+
+    def _remember(self, now_ns: int) -> None:
+        assert self.reference_joints is not None and self.reference is not None
+        self._history_stamps.append(now_ns)
+        self._history.append((self.reference_joints, self.reference))
+        if len(self._history) > self._history_max:
+            half = self._history_max // 2
+            del self._history[:half]
+            del self._history_stamps[:half]
+
+    def _reference_at(self, t_ns: int) -> tuple[Vec3, Vec3] | None:
+        """(joints m, tool pose) of the reference commanded at or just before t_ns, or None."""
+        index = bisect.bisect_right(self._history_stamps, t_ns) - 1
+        return self._history[index] if index >= 0 else None
+
+    # 6. status ------------------------------------------------------------------------------
+
+    def status_and_mode(self) -> tuple[ControllerMode, CommandStatus, str]:
+        """(mode, status, reason) by priority: fault, disabled, refusal, watchdog halt, motion."""
+        if self.fault_reason:
+            return ControllerMode.FAULT, CommandStatus.FAULT, self.fault_reason
+        if not self.enabled:
+            return ControllerMode.DISABLED, self.command_status, self.command_reason or "disabled"
+        # A refusal keeps its status until the next command (the client matches it by stamp);
+        # a watchdog halt then shows in the mode.
+        if self.command_status != CommandStatus.OK:
+            mode = ControllerMode.HALTED if self.halt_reason else ControllerMode.HOLD
+            return mode, self.command_status, self.command_reason
+        if self.halt_reason:
+            return ControllerMode.HALTED, CommandStatus.HALTED_BY_WATCHDOG, self.halt_reason
+        mode = ControllerMode.HOLD if self.arrived else self.motion_mode
+        return mode, self.command_status, self.command_reason
+
+    def _state(self, now_ns: int) -> ControllerState:
+        assert self.reference is not None and self.reference_joints is not None
+        assert self.feedback_joints is not None
+        # Errors against the reference in force when the feedback was measured (its stamp), as
+        # ros2_control's state compares reference and feedback of one update.
+        aligned = self._reference_at(self.feedback_stamp_ns)
+        ref_joints, ref_tool = aligned if aligned is not None else (self.reference_joints, self.reference)
+        fb_joints = self.feedback_joints
+        fb_tool = self.feedback_pose or _NAN3
+        mode, status, reason = self.status_and_mode()
+        return ControllerState(
+            stamp_ns=now_ns,
+            reference_joints=self.reference_joints,
+            joint_velocities=self.joint_velocity,
+            feedback_joints=fb_joints,
+            error_joints=(ref_joints[0] - fb_joints[0], ref_joints[1] - fb_joints[1],
+                          ref_joints[2] - fb_joints[2]),
+            reference_tool=self.reference,
+            feedback_tool=fb_tool,
+            error_tool=(ref_tool[0] - fb_tool[0], ref_tool[1] - fb_tool[1], ref_tool[2] - fb_tool[2]),
+            goal_tool=self.goal or self.reference,
+            mode=mode, status=status, reason=reason,
+            last_command_stamp_ns=self.last_command_stamp_ns,
+            arrived=self.arrived,
+        )
+
+    def feedback_age_s(self, now_ns: int) -> float:
+        """Seconds since the last usable feedback (inf: never)."""
+        return math.inf if self.feedback_t_ns is None else (now_ns - self.feedback_t_ns) * 1e-9

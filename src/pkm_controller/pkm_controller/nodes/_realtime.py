@@ -1,0 +1,169 @@
+# mypy: disable-error-code="no-untyped-call"
+"""The machine's real-time path: a loop thread on absolute deadlines that reads, steps, writes.
+
+Measured here (rclpy 7.1.6, 2 cores; README "Benchmarks"): rclpy's executor costs tens of
+microseconds per callback and its cost grows with every entity of the node; building a typed
+message costs 45-85 us. So, as ros2_control's controller manager does, each node's period is one
+loop, not a set of callbacks:
+- read: the hot subscriptions (raw CDR) sit in a callback group the executor never executes
+  (`TakenByLoop`); the loop takes their samples itself (`take_all`, `take_newest`, a few
+  microseconds each) at the start of every period;
+- update: the node's ROS-free core, with plain inputs;
+- write: the outputs are published as CDR bytes built by `pkm_controller.cdr` (~4 us each).
+The executor keeps only what is rare (services, parameters, the 1 Hz diagnostics), so it sleeps.
+
+`ControlLoop` sleeps to absolute deadlines (no drift), reduces its timer slack to 1 us, and
+optionally runs under SCHED_FIFO (parameter realtime_priority; refused without the privilege, which
+is then logged once). Periods that could not be kept are skipped, not run in a burst: the cores
+catch up in limiter time (see controller_core).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import math
+import os
+import threading
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from rclpy.callback_groups import CallbackGroup
+
+_PR_SET_TIMERSLACK = 29
+_TIMER_SLACK_NS = 1000
+
+
+class TakenByLoop(CallbackGroup):
+    """A callback group the executor never executes: the loop thread takes its samples."""
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        pass
+
+
+def never_called(*_: Any) -> None:
+    """Callback of the subscriptions taken by the loop (the executor never runs it)."""
+
+
+def take_all(subscription: Any, limit: int = 100_000) -> list[bytes]:
+    """Every sample waiting in a raw subscription, oldest first (at most limit)."""
+    handle = subscription.handle
+    out: list[bytes] = []
+    with handle:
+        while len(out) < limit:
+            result = handle.take_message(subscription.msg_type, True)
+            if result is None:
+                break
+            out.append(result[0])
+    return out
+
+
+def take_newest(subscription: Any) -> bytes | None:
+    """The newest waiting sample of a raw subscription (older ones are discarded), or None."""
+    handle = subscription.handle
+    newest = None
+    with handle:
+        while True:
+            result = handle.take_message(subscription.msg_type, True)
+            if result is None:
+                return newest
+            newest = result[0]
+
+
+class LoopStats:
+    """Timing of the loop: periods run, periods skipped, lateness (s), step duration (s)."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.periods = 0
+        self.skipped = 0
+        self.overruns = 0  # steps that took longer than one period
+        self.max_late_s = 0.0
+        self.max_step_s = 0.0
+        self.step_s_sum = 0.0
+        self.errors = 0
+
+    def mean_step_s(self) -> float:
+        return self.step_s_sum / self.periods if self.periods else math.nan
+
+
+class ControlLoop:
+    """Runs steps(now_ns) every period_s on absolute deadlines in its own thread.
+
+    now_ns is the ROS time of the period (the system clock, what the header stamps use)."""
+
+    def __init__(self, period_s: float, steps: Sequence[Callable[[int], None]], *, name: str,
+                 logger: Any, realtime_priority: int = 0) -> None:
+        if not (math.isfinite(period_s) and period_s > 0.0):
+            raise ValueError(f"loop period must be > 0 s, got {period_s}")
+        self.period_s = period_s
+        self.steps = list(steps)
+        self.name = name
+        self.logger = logger
+        self.realtime_priority = int(realtime_priority)
+        self.stats = LoopStats(period_s)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        """Stop after the current period; returns when the thread has ended (or timeout_s)."""
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout_s)
+
+    def _prepare_thread(self) -> None:
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_TIMERSLACK, _TIMER_SLACK_NS, 0, 0, 0)
+        if self.realtime_priority > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.realtime_priority))
+                self.logger.info(f"{self.name}: SCHED_FIFO priority {self.realtime_priority}")
+            except (OSError, AttributeError) as error:
+                self.logger.warning(f"{self.name}: SCHED_FIFO refused ({error}); running unprioritised")
+
+    def _run(self) -> None:
+        self._prepare_thread()
+        period_ns = round(self.period_s * 1e9)
+        stats = self.stats
+        deadline = time.monotonic_ns() + period_ns
+        last_error_log = -math.inf
+        while not self._stop.is_set():
+            delay = deadline - time.monotonic_ns()
+            if delay > 0:
+                time.sleep(delay * 1e-9)
+            woke = time.monotonic_ns()
+            late = woke - deadline
+            if late > period_ns:
+                # Descheduled past a whole period: skip the missed deadlines instead of running
+                # them back to back (the cores catch up in their own time).
+                missed = late // period_ns
+                stats.skipped += missed
+                deadline += missed * period_ns
+            stats.max_late_s = max(stats.max_late_s, late * 1e-9)
+            now_ns = time.time_ns()
+            for step in self.steps:
+                try:
+                    step(now_ns)
+                except Exception:
+                    stats.errors += 1
+                    if time.monotonic() - last_error_log > 1.0:
+                        last_error_log = time.monotonic()
+                        self.logger.error(f"{self.name}: step failed:\n{traceback.format_exc()}")
+            took = time.monotonic_ns() - woke
+            stats.periods += 1
+            stats.step_s_sum += took * 1e-9
+            stats.max_step_s = max(stats.max_step_s, took * 1e-9)
+            if took > period_ns:
+                stats.overruns += 1
+            deadline += period_ns

@@ -1,0 +1,132 @@
+"""The whole machine's cores in one process with a made-up clock (no ROS), for unit tests.
+
+Each period, in the order of the servo cycle: the plant's scheduler runs to now and measures; the
+watchdog evaluates the measured joints and the previous commanded reference; the controller
+updates with the feedback, the watchdog's commanded verdict and the commands given to `send`; its
+joint command is queued in the plant, due one period later (what the nodes do over DDS, without
+the delivery delay unless `feedback_delay_periods` or `command_delay_periods` add one).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+from collections.abc import Sequence
+
+from pkm_controller import controller_core, plant_core, plant_model, safety, trajectory, watchdog_core
+from pkm_controller.controller_core import Command, CommandKind, CommandPoint, ControllerInputs, Feedback
+from pkm_controller.kinematics import Geometry, inverse_kinematics
+from pkm_controller.machine import load_machine
+
+BASE = "pkm_base"
+T0_NS = 1_700_000_000 * 10**9
+
+
+def setpoint(x: float, y: float, beta: float, feed: float = 0.0, stamp_ns: int = 0,
+             frame_id: str = BASE) -> Command:
+    return Command(CommandKind.SETPOINT, stamp_ns, frame_id, (CommandPoint(x, y, beta, feed),))
+
+
+def trajectory_command(points: Sequence[tuple[float, float, float, float, float]], stamp_ns: int = 0,
+                       frame_id: str = BASE) -> Command:
+    """points: (time_from_start s, x, y, beta, feed)."""
+    return Command(CommandKind.TRAJECTORY, stamp_ns, frame_id,
+                   tuple(CommandPoint(x, y, b, f, t) for t, x, y, b, f in points))
+
+
+class SimulatedMachine:
+    """Controller, watchdog and plant cores stepped together (see the module docstring)."""
+
+    def __init__(self, *, rate_hz: float = 500.0, geometry: Geometry | None = None,
+                 watchdog: safety.WatchdogConfig | None = None,
+                 controller_watchdog: safety.WatchdogConfig | None = None,
+                 max_feed: float = 0.2, plant_following_error: float = 0.03,
+                 feedback_delay_periods: int = 0, command_delay_periods: int = 0,
+                 **controller_overrides: object) -> None:
+        self.geometry = geometry or load_machine(None)
+        self.period_s = 1.0 / rate_hz
+        self.period_ns = round(self.period_s * 1e9)
+        limiter = trajectory.LimiterConfig(period_s=self.period_s, max_feed=max_feed)
+        watchdog_config = watchdog or safety.WatchdogConfig()
+        self.controller_config = controller_core.ControllerConfig(
+            period_s=self.period_s, limiter=limiter, watchdog=controller_watchdog or safety.WatchdogConfig(),
+            **controller_overrides)  # type: ignore[arg-type]
+        self.controller = controller_core.ControllerCore(self.controller_config, self.geometry,
+                                                         base_frame=BASE)
+        self.watchdog = watchdog_core.WatchdogCore(self.geometry, watchdog_config)
+        base = plant_model.PlantConfig.from_geometry(self.geometry)
+        axes = tuple(dataclasses.replace(a, following_error_limit=plant_following_error,
+                                         max_velocity=a.max_velocity * 1.5,
+                                         max_acceleration=a.max_acceleration * 1.5) for a in base.axes)
+        plant_config = dataclasses.replace(base, axes=axes, period_s=min(0.001, self.period_s),
+                                           command_timeout_s=0.2)
+        centre = self.geometry.workspace.center if self.geometry.workspace else (0.0, 0.0)
+        start = inverse_kinematics(self.geometry, centre[0], centre[1], 0.0).joints
+        assert start is not None
+        self.model = plant_model.PlantModel(plant_config, self.geometry, start)
+        self.scheduler = plant_core.CommandScheduler(plant_core.SchedulerConfig(), self.model)
+        self.now_ns = T0_NS
+        self.pending: list[Command] = []
+        self.states: list[controller_core.ControllerState] = []
+        self.events: list[controller_core.Event] = []
+        self.reports: list[watchdog_core.MarginReport] = []
+        self._last_state: controller_core.ControllerState | None = None
+        self._feedback: collections.deque[Feedback] = collections.deque()
+        self._commands: collections.deque[tuple[int, tuple[float, float, float],
+                                                tuple[float, float, float]]] = collections.deque()
+        self.feedback_delay = feedback_delay_periods
+        self.command_delay = command_delay_periods
+        self.deliver_feedback = True
+        self.deliver_watchdog = True
+
+    def send(self, command: Command) -> None:
+        self.pending.append(command)
+
+    def step(self) -> controller_core.ControllerState | None:
+        self.now_ns += self.period_ns
+        now = self.now_ns
+        state = self.scheduler.update((now - T0_NS) * 1e-9)
+        stamp = T0_NS + round(self.scheduler.sim_t * 1e9)
+        measured = state.positions if state.feedback_valid else None
+        self._feedback.append(Feedback(stamp, measured))
+        feedback = self._feedback.popleft() if len(self._feedback) > self.feedback_delay else None
+        verdict = None
+        if feedback is not None and feedback.positions is not None:
+            report = self.watchdog.on_measured(now, feedback.stamp_ns, feedback.positions)
+            if report is not None:
+                self.reports.append(report)
+        if self._last_state is not None:
+            last = self._last_state
+            report = self.watchdog.on_commanded(now, last.stamp_ns, last.reference_tool, last.goal_tool)
+            self.reports.append(report)
+            verdict = controller_core.WatchdogVerdict(int(report.status), report.velocity_scale,
+                                                      report.reason)
+        self.reports.extend(self.watchdog.stale_reports(now))
+        commands, self.pending = self.pending, []
+        outputs = self.controller.update(now, ControllerInputs(
+            commands=commands,
+            feedback=feedback if self.deliver_feedback else None,
+            watchdog=verdict if self.deliver_watchdog else None))
+        self.events.extend(outputs.events)
+        out = outputs.state
+        if out is not None:
+            self.states.append(out)
+            self._last_state = out
+            self._commands.append((out.stamp_ns, out.reference_joints, out.joint_velocities))
+            while len(self._commands) > self.command_delay:
+                stamp_ns, positions, velocities = self._commands.popleft()
+                self.scheduler.push((stamp_ns - T0_NS) * 1e-9 + self.period_s, positions, velocities)
+        return out
+
+    def run(self, seconds: float) -> controller_core.ControllerState | None:
+        out = None
+        for _ in range(round(seconds / self.period_s)):
+            out = self.step()
+        return out
+
+    def run_until_arrived(self, timeout_s: float) -> bool:
+        for _ in range(round(timeout_s / self.period_s)):
+            out = self.step()
+            if out is not None and out.arrived and not self.pending:
+                return True
+        return False

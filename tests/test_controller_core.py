@@ -1,0 +1,285 @@
+"""The controller core stepped with a made-up clock, in one process, no ROS (as ros2_controllers'
+JTC tests step update()): moves, the margin band, late and stale inputs, faults, every refusal."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import pytest
+
+from pkm_controller import controller_core, safety
+from pkm_controller.controller_core import (
+    CommandKind,
+    ControllerConfig,
+    ControllerCore,
+    ControllerInputs,
+    ControllerMode,
+    Feedback,
+    WatchdogVerdict,
+)
+from pkm_controller.errors import ConfigError
+from pkm_controller.kinematics import inverse_kinematics
+from pkm_controller.machine import load_machine
+from pkm_controller.safety import CommandStatus, WatchdogStatus
+from sim_machine import BASE, SimulatedMachine, setpoint, trajectory_command
+
+GEOMETRY = load_machine(None)
+
+
+def within_limits(joints: tuple[float, float, float]) -> bool:
+    limits = GEOMETRY.joint_limits
+    assert limits is not None
+    return all(a.lower <= q <= a.upper for a, q in zip(limits.axes, joints, strict=True))
+
+
+def test_a_setpoint_arrives_on_a_straight_line_within_the_feed() -> None:
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    machine.send(setpoint(0.2, 0.1, 0.1, feed=0.1))
+    assert machine.run_until_arrived(10.0)
+    last = machine.states[-1]
+    assert last.mode == ControllerMode.HOLD and last.status == CommandStatus.OK
+    assert last.reference_tool == pytest.approx((0.2, 0.1, 0.1), abs=1e-6)
+    assert max(abs(e) for e in last.error_joints) < 1e-4
+    # Straight line in (x, y) and the feed respected (within one period's rounding).
+    xy = [(s.reference_tool[0], s.reference_tool[1]) for s in machine.states]
+    for x, y in xy:
+        assert abs(y - 0.5 * x) < 1e-6
+    speeds = [math.dist(a, b) / machine.period_s for a, b in itertools.pairwise(xy)]
+    assert max(speeds) <= 0.1 * (1 + 1e-6)
+    assert all(within_limits(s.reference_joints) for s in machine.states)
+
+
+def test_the_first_command_is_answered_in_the_same_period() -> None:
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    rest = machine.states[-1].reference_joints
+    machine.send(setpoint(0.1, 0.0, 0.0, stamp_ns=machine.now_ns))
+    state = machine.step()
+    assert state is not None and state.last_command_stamp_ns == machine.now_ns - machine.period_ns
+    assert state.mode == ControllerMode.SETPOINT
+    assert state.reference_joints != rest  # the first joint command already moves
+
+
+def test_the_watchdog_slows_and_halts_a_move_across_the_margin_band() -> None:
+    # The goal is accepted by the controller (margin 0.21 > its halt threshold 0.03), but the
+    # watchdog watches a stricter band: it slows the approach below 0.6 and halts at 0.45.
+    strict = safety.WatchdogConfig(decelerate_threshold=0.6, halt_threshold=0.45)
+    machine = SimulatedMachine(watchdog=strict)
+    machine.run(0.05)
+    machine.send(setpoint(0.0, 0.89, 0.0, feed=0.2))
+    machine.run(8.0)
+    commanded = [r for r in machine.reports if r.source == "commanded"]
+    assert WatchdogStatus.DECELERATE_APPROACHING in [r.status for r in commanded]
+    # The scale falls linearly to 0 at the halt threshold: the controller halts once it is below
+    # MIN_SCALE (or at a HALT, whichever comes first).
+    assert commanded[-1].status == WatchdogStatus.HALT or \
+        commanded[-1].velocity_scale < controller_core.MIN_SCALE
+    last = machine.states[-1]
+    assert last.mode == ControllerMode.HALTED and last.status == CommandStatus.HALTED_BY_WATCHDOG
+    assert "watchdog" in last.reason
+    margin = safety.combined_margin(
+        safety.inverse_kinematics(GEOMETRY, *last.reference_tool).margins,  # type: ignore[arg-type]
+        GEOMETRY.thresholds)[0]
+    assert strict.halt_threshold - 0.02 < margin < strict.decelerate_threshold
+    # It slowed before halting: the speed in the decelerate band is below the feed.
+    y = [s.reference_tool[1] for s in machine.states]
+    speeds = [(b - a) / machine.period_s for a, b in itertools.pairwise(y)]
+    assert max(speeds) == pytest.approx(0.2, rel=1e-3)
+    assert 0.0 < speeds[-200] < 0.1 or speeds[-1] == 0.0
+    # And it stays halted: no motion toward the band.
+    before = machine.states[-1].reference_tool
+    machine.run(0.5)
+    assert machine.states[-1].reference_tool == pytest.approx(before, abs=1e-9)
+
+
+def test_a_halt_lets_the_machine_move_away_again() -> None:
+    strict = safety.WatchdogConfig(decelerate_threshold=0.6, halt_threshold=0.45)
+    machine = SimulatedMachine(watchdog=strict)
+    machine.run(0.05)
+    machine.send(setpoint(0.0, 0.89, 0.0, feed=0.2))
+    machine.run(8.0)
+    assert machine.states[-1].mode == ControllerMode.HALTED
+    machine.send(setpoint(0.0, 0.0, 0.0, feed=0.2))
+    assert machine.run_until_arrived(15.0)
+    assert machine.states[-1].reference_tool == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
+
+
+def test_the_own_monitor_slows_the_approach_without_the_watchdog() -> None:
+    # The watchdog allows full speed; the controller's own band (decelerate below 0.45) slows the
+    # approach to a goal at margin 0.28 by itself (defence in depth).
+    own = safety.WatchdogConfig(decelerate_threshold=0.45, halt_threshold=0.2)
+
+    def speed_at(machine: SimulatedMachine, y_mark: float) -> float:
+        y = [s.reference_tool[1] for s in machine.states]
+        index = next(i for i, v in enumerate(y) if v >= y_mark)
+        return (y[index] - y[index - 1]) / machine.period_s
+
+    speeds = []
+    for config in (safety.WatchdogConfig(), own):
+        machine = SimulatedMachine(controller_watchdog=config)
+        machine.run(0.05)
+        machine.send(setpoint(0.0, 0.87, 0.0, feed=0.2))
+        assert machine.run_until_arrived(10.0)
+        speeds.append(speed_at(machine, 0.83))
+    assert speeds[0] == pytest.approx(0.2, rel=1e-3)
+    assert speeds[1] < 0.15
+
+
+def test_a_trajectory_reaches_each_waypoint_no_earlier_than_its_time() -> None:
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    t0 = machine.now_ns
+    machine.send(trajectory_command([(1.0, 0.05, 0.0, 0.0, 0.1), (2.0, 0.05, 0.05, 0.0, 0.1)], stamp_ns=t0))
+    assert machine.run_until_arrived(10.0)
+    states = machine.states
+    first_at = next(s.stamp_ns for s in states if s.reference_tool[1] > 1e-6)
+    assert (first_at - t0) * 1e-9 >= 1.0 - 2 * machine.period_s  # waypoint 0 not reached before 1 s
+    assert states[-1].reference_tool == pytest.approx((0.05, 0.05, 0.0), abs=1e-6)
+    assert any(s.mode == ControllerMode.TRAJECTORY for s in states)
+
+
+@pytest.mark.parametrize(("command", "status", "words"), [
+    (setpoint(math.nan, 0.0, 0.0), CommandStatus.REFUSED_NON_FINITE, "not a finite"),
+    (setpoint(0.0, 0.0, 0.0, frame_id="world"), CommandStatus.REFUSED_FRAME, "world"),
+    (setpoint(0.0, 0.0, 0.0, frame_id=""), CommandStatus.REFUSED_FRAME, "empty frame_id"),
+    (setpoint(0.9, 0.9, 0.0), CommandStatus.REFUSED_OUTSIDE_WORKSPACE, "outside the useful workspace"),
+    (setpoint(0.0, 0.0, 1.2), CommandStatus.REFUSED_OUTSIDE_WORKSPACE, "beta range"),
+    (setpoint(0.0, 0.936, 0.0), CommandStatus.REFUSED_SINGULARITY, "halt threshold"),
+    (setpoint(0.0, 0.0, 0.0, feed=-1.0), CommandStatus.REFUSED_NON_FINITE, "feed_rate"),
+    (trajectory_command([]), CommandStatus.REFUSED_NON_FINITE, "no points"),
+    (trajectory_command([(0.5, 0.1, 0.0, 0.0, 0.0), (1.0, 0.9, 0.9, 0.0, 0.0)]),
+     CommandStatus.REFUSED_OUTSIDE_WORKSPACE, "waypoint 1"),
+])
+def test_each_refusal_holds_with_its_status_and_reason(command: controller_core.Command,
+                                                       status: CommandStatus, words: str) -> None:
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    machine.send(setpoint(0.1, 0.0, 0.0))
+    machine.run(0.2)  # moving
+    machine.send(command)
+    state = machine.step()
+    assert state is not None
+    assert state.status == status and words in state.reason
+    assert any(e.severity == "warning" and words in e.text for e in machine.events)
+    machine.run(1.0)
+    assert machine.states[-1].mode == ControllerMode.HOLD  # the move was stopped, not continued
+    assert machine.states[-1].reference_tool[0] < 0.1 - 1e-3
+    assert machine.controller.refusals == 1
+
+
+def test_a_stale_command_is_refused_and_a_fresh_one_accepted() -> None:
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    machine.send(setpoint(0.1, 0.0, 0.0, stamp_ns=machine.now_ns - 10**9))
+    state = machine.step()
+    assert state is not None and state.status == CommandStatus.REFUSED_STALE and "old" in state.reason
+    machine.send(setpoint(0.1, 0.0, 0.0, stamp_ns=machine.now_ns))
+    state = machine.step()
+    assert state is not None and state.status == CommandStatus.OK
+
+
+def test_disabled_refuses_and_holds() -> None:
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    machine.controller.set_enabled(False)
+    machine.send(setpoint(0.1, 0.0, 0.0))
+    state = machine.step()
+    assert state is not None and state.mode == ControllerMode.DISABLED
+    assert state.status == CommandStatus.REFUSED_DISABLED
+
+
+def test_a_late_period_catches_up_in_limiter_time_but_never_jumps() -> None:
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    machine.send(setpoint(0.2, 0.0, 0.0, feed=0.2))
+    machine.run(0.5)
+    before = machine.states[-1].reference_tool[0]
+    machine.now_ns += 10 * machine.period_ns  # the loop was descheduled for 10 periods
+    state = machine.step()
+    assert state is not None
+    # The reference caught up 10 ms at most (max_catch_up_s): at most 0.2 m/s x 12 ms.
+    assert 0.0 < state.reference_tool[0] - before <= 0.2 * 0.012 + 1e-9
+
+
+def test_stale_feedback_holds_and_the_watchdog_silence_halts() -> None:
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    machine.send(setpoint(0.2, 0.0, 0.0, feed=0.2))
+    machine.run(0.3)
+    machine.deliver_feedback = False
+    machine.run(0.5)
+    last = machine.states[-1]
+    assert last.mode == ControllerMode.HALTED and "joint_states stale" in last.reason
+    machine.deliver_feedback = True
+    machine.deliver_watchdog = False
+    machine.run(1.0)
+    assert "watchdog silent" in machine.states[-1].reason
+
+
+def test_a_following_error_faults_and_the_command_takes_the_measured_position() -> None:
+    machine = SimulatedMachine(following_error_limit=0.002, plant_following_error=1.0)
+    machine.run(0.05)
+    machine.model.set_faults(safety_faults(stuck_axis=0))
+    machine.send(setpoint(0.2, 0.0, 0.0, feed=0.2))
+    machine.run(1.0)
+    last = machine.states[-1]
+    assert last.mode == ControllerMode.FAULT and last.status == CommandStatus.FAULT
+    assert "following error on rho1" in last.reason
+    assert any(e.severity == "error" for e in machine.events)
+    # Motion stopped: the reference holds where the machine was measured.
+    held = last.reference_joints
+    machine.run(0.5)
+    assert machine.states[-1].reference_joints == pytest.approx(held, abs=1e-9)
+    # Commands are refused while faulted; reset clears it.
+    machine.send(setpoint(0.0, 0.1, 0.0))
+    assert machine.step().status == CommandStatus.FAULT  # type: ignore[union-attr]
+    machine.model.set_faults(safety_faults(stuck_axis=-1))
+    ok, _ = machine.controller.reset_faults()
+    assert ok and machine.step().mode == ControllerMode.HOLD  # type: ignore[union-attr]
+
+
+def test_a_plant_fault_faults_the_controller() -> None:
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    outputs = machine.controller.update(machine.now_ns + machine.period_ns,
+                                        ControllerInputs(plant_fault="axis rho2: following error"))
+    assert outputs.state is not None and outputs.state.mode == ControllerMode.FAULT
+    assert "plant fault: axis rho2" in outputs.state.reason
+
+
+def test_nothing_is_commanded_before_the_first_feedback() -> None:
+    geometry = GEOMETRY
+    core = ControllerCore(ControllerConfig(), geometry, base_frame=BASE)
+    out = core.update(10**18, ControllerInputs(commands=[setpoint(0.1, 0.0, 0.0)]))
+    assert out.state is None and "no joint feedback" in out.events[0].text
+    joints = inverse_kinematics(geometry, 0.0, 0.0, 0.0).joints
+    assert joints is not None
+    out = core.update(10**18 + 2_000_000, ControllerInputs(
+        feedback=Feedback(10**18, joints), watchdog=WatchdogVerdict(0, 1.0, "ok")))
+    assert out.state is not None and out.state.reference_joints == pytest.approx(joints)
+
+
+def test_invalid_configuration_raises() -> None:
+    with pytest.raises(ConfigError):
+        ControllerConfig(period_s=0.0)
+    with pytest.raises(ConfigError):
+        ControllerConfig(period_s=0.001)  # the limiter's default period is 2 ms
+
+
+def test_command_kinds_are_named() -> None:
+    assert CommandKind.SETPOINT.value == "setpoint" and CommandKind.TRAJECTORY.value == "trajectory"
+
+
+def test_modes_match_the_message_constants() -> None:
+    from pkm_interfaces.msg import ControllerState
+
+    for mode in ControllerMode:
+        assert getattr(ControllerState, f"MODE_{mode.name}") == mode.value
+
+
+def safety_faults(stuck_axis: int) -> object:
+    from pkm_controller.plant_model import FaultInjection
+
+    return FaultInjection(stuck_axis=stuck_axis)
