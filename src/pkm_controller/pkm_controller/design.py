@@ -1,6 +1,6 @@
 """The paper's design method (sections 3.3 and 3.4) as vectorised numpy computations.
 
-The definitions are the spec's (../shared/design/kinematics.md, "Design optimisation"); the
+The definitions are the spec's (docs/kinematics.md, "Design optimisation"); the
 kinematics come from `kinematics` (no copy here). SI units and radians throughout; L, L1, L2,
 sides and centres in m, angles in rad (the CLI converts to degrees for display).
 

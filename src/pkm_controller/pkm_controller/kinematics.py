@@ -1,6 +1,6 @@
 """Kinematics of the Chablat-Wenger-Majou 3-dof PKM: IK, DK, Jacobians and singularity margins.
 
-The model is ../shared/design/kinematics.md (the spec, relative to the repository's parent). This
+The model is docs/kinematics.md (the spec, relative to the repository root). This
 module imports only numpy and the standard library (plus the project's own `errors`).
 
 Frame `pkm_base`: origin at the isotropic point S, x = e1, y = e2, z = e3. SI units and radians:

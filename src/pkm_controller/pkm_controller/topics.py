@@ -3,7 +3,7 @@
 Pure data (no rclpy import): nodes turn a `QosSpec` into an rclpy QoSProfile in `conversions`.
 Each QoS choice carries its reason. Stream depths are sized so that a recorder or a subscriber
 that is briefly descheduled on a 2-core machine loses nothing at the control rate (a depth of 10
-lost up to 2 % of a 1 kHz stream here, see ../shared/design/system.md).
+lost up to 2 % of a 1 kHz stream, measured on this project's 2-core machine).
 """
 
 from __future__ import annotations

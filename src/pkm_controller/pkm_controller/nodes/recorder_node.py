@@ -31,13 +31,13 @@ from pathlib import Path
 from typing import Any
 
 from rcl_interfaces.msg import ParameterType, SetParametersResult
-from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
 
 from pkm_controller import conversions, errors, topics
 from pkm_controller.bag import qos as bag_qos
 from pkm_controller.bag import schemas
 from pkm_controller.bag.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagWriter
+from pkm_controller.nodes._realtime import TakenByLoop, never_called
 from pkm_controller.nodes._runner import declare
 
 GRAPH_POLL_PERIOD_S = 0.5
@@ -76,23 +76,6 @@ def _hash_text(type_hash: Any) -> str:
     return "RIHS01_" + value.hex()
 
 
-class _TakenByDrainThread(CallbackGroup):
-    """A callback group the executor never executes: the recorder's drain thread takes them."""
-
-    def can_execute(self, entity: Any) -> bool:
-        return False
-
-    def beginning_execution(self, entity: Any) -> bool:
-        return False
-
-    def ending_execution(self, entity: Any) -> None:
-        pass
-
-
-def _never_called(*_: Any) -> None:
-    """Callback of the drained subscriptions (the executor never runs it)."""
-
-
 class RecorderNode(Node):
     """Records topics into one bag; `close()` finalises it."""
 
@@ -123,7 +106,7 @@ class RecorderNode(Node):
         self.writer = BagWriter(self.path, chunk_size=int(self.get_parameter("chunk_size").value))
         self.writer.start_periodic_flush(float(self.get_parameter("flush_period_s").value))
         self._recording: dict[str, Any] = {}
-        self._drain_group = _TakenByDrainThread()
+        self._drain_group = TakenByLoop()
         # (subscription, channel id) pairs; replaced, never mutated, so the drain thread can
         # iterate its own reference while the graph poll adds topics.
         self._drain_targets: tuple[tuple[Any, int], ...] = ()
@@ -212,7 +195,7 @@ class RecorderNode(Node):
         message_type = schemas.message_class(type_name)
         request = bag_qos.request_for_offers(offered, SUBSCRIPTION_DEPTH)
         subscription = self.create_subscription(
-            message_type, topic, _never_called, conversions.qos_from_profile_data(request), raw=True,
+            message_type, topic, never_called, conversions.qos_from_profile_data(request), raw=True,
             callback_group=self._drain_group)
         self._recording[topic] = subscription
         self._drain_targets = (*self._drain_targets, (subscription, channel_id))
