@@ -1,16 +1,25 @@
 """A small diagnostic_updater for rclpy (diagnostic_updater is not available as a wheel).
 
-Publishes diagnostic_msgs/DiagnosticArray on /diagnostics at about 1 Hz, one DiagnosticStatus per
-task, named "<node>: <task>", with the node's hardware_id and key-values whose keys carry their
-units ("following error rho1 [m]"). Levels OK/WARN/ERROR/STALE as in diagnostic_msgs.
-`FrequencyStatus` and `TimeStampStatus` mirror diagnostic_updater's checks of the same names.
+It follows diagnostic_updater of ROS 2 Jazzy (its Python implementation, _diagnostic_updater.py
+and _update_functions.py): one DiagnosticArray on /diagnostics per update, one DiagnosticStatus
+per task, named "<node>: <task>", with the node's hardware_id; the publisher's QoS is keep last 1,
+reliable, volatile (`create_publisher(DiagnosticArray, '/diagnostics', 1)`, topics.
+DIAGNOSTIC_UPDATER_QOS); the update period is the node parameter `diagnostic_updater.period`
+(s, default 1.0, declared here, read at start); each task publishes "Node starting up" (OK) when
+it is added, until the first update; a task that sets no summary reports ERROR "No message was
+set". `FrequencyStatus` and `TimeStampStatus` use diagnostic_updater's key names and messages.
+This project adds the units to the keys of its own values ("following error rho1 [m]").
+Levels OK/WARN/ERROR/STALE as in diagnostic_msgs.
 """
 
 from __future__ import annotations
 
 import collections
+import math
+import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
@@ -30,18 +39,25 @@ class StatusBuilder:
         self.level = OK
         self.message = ""
         self.values: list[tuple[str, str]] = []
+        self.summarized = False  # diagnostic_updater reports ERROR "No message was set" otherwise
 
     def summary(self, level: int, message: str) -> None:
         """Set the level and message."""
         self.level = level
         self.message = message
+        self.summarized = True
 
     def merge_summary(self, level: int, message: str) -> None:
-        """Raise the level to `level` if higher; messages of the worst level are joined."""
+        """Raise the level to `level` if higher; messages of the worst level are joined (an OK
+        message only fills an empty one)."""
+        self.summarized = True
         if level > self.level:
             self.level, self.message = level, message
-        elif level == self.level and level != OK and message:
-            self.message = f"{self.message}; {message}" if self.message else message
+        elif level == self.level and message:
+            if not self.message:
+                self.message = message
+            elif level != OK:
+                self.message = f"{self.message}; {message}"
 
     def add(self, key: str, value: object) -> None:
         """Add a key-value; put the unit in the key, e.g. "margin [-]", "age [s]"."""
@@ -53,69 +69,147 @@ Task = Callable[[StatusBuilder], None]
 
 
 class FrequencyStatus:
-    """Checks that an event (a callback, a message) happens between min_hz and max_hz, over a
-    sliding window of publication periods (diagnostic_updater.FrequencyStatus)."""
+    """Checks that an event (a loop iteration, a message) happens between min_hz and max_hz, over a
+    sliding window of the last `window` updates, as diagnostic_updater.FrequencyStatus does, with
+    its key names and messages ("Events in window", ..., "Frequency too low."). Each WARN and
+    ERROR message also says what was measured against what, and where to look.
 
-    def __init__(self, min_hz: float, max_hz: float, tolerance: float = 0.1, window: int = 5) -> None:
+    tick() may be called from one other thread (a real-time loop) than run(); it only counts.
+    Differences from diagnostic_updater, both against false alarms: the window starts at the first
+    event, not at construction (the time a node takes to start is not a low frequency), and an
+    update sooner than min_interval_s after the previous one (a forced update) reports without
+    moving the window (a window of a few milliseconds would read as a wild frequency)."""
+
+    def __init__(self, min_hz: float, max_hz: float = math.inf, tolerance: float = 0.1, window: int = 5,
+                 min_interval_s: float = 0.5) -> None:
+        if not (math.isfinite(min_hz) and min_hz >= 0 and max_hz >= min_hz and 0 <= tolerance < 1
+                and window >= 1):
+            from pkm_controller.errors import ConfigError
+            raise ConfigError(f"FrequencyStatus({min_hz!r}, {max_hz!r}, tolerance={tolerance!r}, "
+                              f"window={window!r}): need 0 <= min_hz <= max_hz, 0 <= tolerance < 1, "
+                              "window >= 1")
         self.min_hz, self.max_hz, self.tolerance = min_hz, max_hz, tolerance
+        self.min_interval_s = min_interval_s
         self._count = 0
-        self._history: collections.deque[tuple[float, int]] = collections.deque(maxlen=window)
-        self._history.append((time.monotonic(), 0))
+        self._first_s: float | None = None
+        now = time.monotonic()
+        self._history: collections.deque[tuple[float, int]] = collections.deque([(now, 0)] * window,
+                                                                               maxlen=window)
 
     def tick(self) -> None:
         """Count one event."""
+        if self._first_s is None:
+            self._first_s = time.monotonic()
         self._count += 1
 
     def run(self, status: StatusBuilder) -> None:
         now = time.monotonic()
+        count = self._count
         t0, c0 = self._history[0]
-        self._history.append((now, self._count))
+        if c0 == 0 and self._first_s is not None:
+            t0 = max(t0, self._first_s)  # no event before the first one
+        if now - self._history[-1][0] >= self.min_interval_s:
+            self._history.append((now, count))
         window_s = now - t0
-        events = self._count - c0
+        events = count - c0
         hz = events / window_s if window_s > 0 else 0.0
+        low = self.min_hz * (1 - self.tolerance)
+        high = self.max_hz * (1 + self.tolerance)
         if events == 0:
-            status.merge_summary(ERROR, "no events recorded")
-        elif hz < self.min_hz * (1 - self.tolerance):
-            status.merge_summary(WARN, "frequency too low")
-        elif hz > self.max_hz * (1 + self.tolerance):
-            status.merge_summary(WARN, "frequency too high")
-        status.add("events in window [-]", events)
-        status.add("window [s]", round(window_s, 3))
-        status.add("actual frequency [Hz]", round(hz, 1))
-        status.add("target frequency [Hz]", f"{self.min_hz:g} to {self.max_hz:g}")
+            status.merge_summary(ERROR, f"No events recorded. None in the last {window_s:.1f} s "
+                                        f"(expected {self.min_hz:g} Hz): the loop or its source has "
+                                        "stopped; check that the node is spinning and its input "
+                                        "publisher runs")
+        elif hz < low:
+            status.merge_summary(WARN, f"Frequency too low. {hz:.1f} Hz, below {low:g} Hz "
+                                       f"(target {self.min_hz:g} Hz): the process gets too little CPU "
+                                       "or a callback blocks it; check the host's load (top) and "
+                                       "close other programs, or lower the rate")
+        elif hz > high:
+            status.merge_summary(WARN, f"Frequency too high. {hz:.1f} Hz, above {high:g} Hz "
+                                       f"(target {self.max_hz:g} Hz): a second source runs or the "
+                                       "rate parameter is wrong; check for a duplicate node")
+        else:
+            status.merge_summary(OK, "Desired frequency met")
+        status.add("Events in window", f"{events:d}")
+        status.add("Events since startup", f"{count:d}")
+        status.add("Duration of window (s)", f"{window_s:f}")
+        status.add("Actual frequency (Hz)", f"{hz:f}")
+        if self.min_hz == self.max_hz:
+            status.add("Target frequency (Hz)", f"{self.min_hz:f}")
+        if self.min_hz > 0:
+            status.add("Minimum acceptable frequency (Hz)", f"{low:f}")
+        if math.isfinite(self.max_hz):
+            status.add("Maximum acceptable frequency (Hz)", f"{high:f}")
 
 
 class TimeStampStatus:
-    """Checks that message stamps are not too old or in the future: the age (receipt time minus
-    stamp, s) must lie in [min_age_s, max_age_s] (diagnostic_updater.TimeStampStatus)."""
+    """Checks that message stamps are neither too old nor in the future: the delay (receipt time
+    minus stamp, s) of every stamp since the last update must lie in [min_age_s, max_age_s], as
+    diagnostic_updater.TimeStampStatus does, with its key names and messages. A zero stamp is an
+    error ("Zero timestamp seen."). tick() and run() may run in different threads."""
 
     def __init__(self, min_age_s: float = -1.0, max_age_s: float = 5.0) -> None:
         self.min_age_s, self.max_age_s = min_age_s, max_age_s
-        self._worst_high = float("-inf")
-        self._worst_low = float("inf")
-        self._count = 0
+        self._lock = threading.Lock()
+        self._max_delay = 0.0
+        self._min_delay = 0.0
+        self._valid = False
+        self._zero_seen = False
+        self._early = self._late = self._zero = 0
 
-    def tick(self, age_s: float) -> None:
-        """Record the age of one stamp (s)."""
-        self._count += 1
-        self._worst_high = max(self._worst_high, age_s)
-        self._worst_low = min(self._worst_low, age_s)
+    def tick(self, age_s: float | None) -> None:
+        """Record the delay of one stamp (s); None for a zero stamp."""
+        with self._lock:
+            if age_s is None:
+                self._zero_seen = True
+                return
+            if not self._valid or age_s > self._max_delay:
+                self._max_delay = age_s
+            if not self._valid or age_s < self._min_delay:
+                self._min_delay = age_s
+            self._valid = True
 
     def run(self, status: StatusBuilder) -> None:
-        if self._count == 0:
-            status.merge_summary(WARN, "no data since last update")
-        else:
-            if self._worst_high > self.max_age_s:
-                status.merge_summary(ERROR, "timestamps too far in the past")
-            if self._worst_low < self.min_age_s:
-                status.merge_summary(ERROR, "timestamps too far in the future")
-            status.add("earliest timestamp delay [s]", self._worst_low)
-            status.add("latest timestamp delay [s]", self._worst_high)
-        self._worst_high, self._worst_low, self._count = float("-inf"), float("inf"), 0
+        with self._lock:
+            level, message = OK, "Timestamps are reasonable."
+            if not self._valid and not self._zero_seen:
+                level, message = WARN, ("No data since last update. No stamped message arrived: "
+                                        "check that the publisher runs")
+            else:
+                if self._valid and self._min_delay < self.min_age_s:
+                    self._early += 1
+                    level, message = ERROR, (
+                        f"Timestamps too far in future seen. Up to {-self._min_delay:.3f} s ahead "
+                        f"(limit {-self.min_age_s:g} s): the publisher's clock runs ahead of this "
+                        "host's; check time synchronisation (NTP/chrony)")
+                if self._valid and self._max_delay > self.max_age_s:
+                    self._late += 1
+                    level, message = ERROR, (
+                        f"Timestamps too far in past seen. Up to {self._max_delay:.3f} s old "
+                        f"(limit {self.max_age_s:g} s): messages arrive late (a stalled publisher "
+                        "or a backlog) or the clocks differ; check the load and time synchronisation")
+                if self._zero_seen:
+                    self._zero += 1
+                    level, message = ERROR, ("Zero timestamp seen. A message carried a zero "
+                                             "header.stamp: the publisher must stamp its messages")
+            status.merge_summary(level, message)
+            status.add("Earliest timestamp delay:", f"{self._min_delay:f}")
+            status.add("Latest timestamp delay:", f"{self._max_delay:f}")
+            status.add("Earliest acceptable timestamp delay:", f"{self.min_age_s:f}")
+            status.add("Latest acceptable timestamp delay:", f"{self.max_age_s:f}")
+            status.add("Late diagnostic update count:", f"{self._late:d}")
+            status.add("Early diagnostic update count:", f"{self._early:d}")
+            status.add("Zero seen diagnostic update count:", f"{self._zero:d}")
+            self._valid = self._zero_seen = False
+            self._min_delay = self._max_delay = 0.0
 
 
 class Updater:
-    """Publishes the node's diagnostic tasks on /diagnostics every `period_s` (default 1 s)."""
+    """Publishes the node's diagnostic tasks on /diagnostics every `diagnostic_updater.period`
+    seconds (the node parameter; `period_s` is its default)."""
+
+    PERIOD_PARAMETER = "diagnostic_updater.period"
 
     def __init__(self, node: object, hardware_id: str, period_s: float = 1.0) -> None:
         from pkm_controller.conversions import qos_profile
@@ -123,29 +217,64 @@ class Updater:
         self._node = node
         self.hardware_id = hardware_id
         self._tasks: list[tuple[str, Task]] = []
-        # diagnostic_updater's QoS: reliable, depth 10.
+        self._lock = threading.Lock()  # force_update may come from another thread than the timer
+        self.period_s = self._declare_period(period_s)
+        # diagnostic_updater's publisher QoS: keep last 1, reliable, volatile.
         self._publisher = node.create_publisher(  # type: ignore[attr-defined]
-            DiagnosticArray, topics.DIAGNOSTICS.name, qos_profile(topics.DIAGNOSTICS.qos))
-        self._timer = node.create_timer(period_s, self.update)  # type: ignore[attr-defined]
+            DiagnosticArray, topics.DIAGNOSTICS.name, qos_profile(topics.DIAGNOSTIC_UPDATER_QOS))
+        self._timer = node.create_timer(self.period_s, self.update)  # type: ignore[attr-defined]
+
+    def _declare_period(self, default_s: float) -> float:
+        from rcl_interfaces.msg import ParameterDescriptor
+
+        node: Any = self._node
+        name = self.PERIOD_PARAMETER
+        if not node.has_parameter(name):  # a second Updater of the node shares it
+            node.declare_parameter(name, float(default_s), ParameterDescriptor(
+                description="period of the diagnostics on /diagnostics, s (diagnostic_updater's "
+                            "parameter; read at start)", read_only=True))
+        value = node.get_parameter(name).value
+        if isinstance(value, bool) or not isinstance(value, int | float) or not (
+                math.isfinite(value) and 0.0 < value <= 3600.0):
+            from pkm_controller.errors import ConfigError
+            raise ConfigError(f"{node.get_name()}: {name} = {value!r}: must be a number of seconds "
+                              "in (0, 3600]")
+        return float(value)
 
     def add(self, task_name: str, task: Task) -> None:
-        """Register a task; its status is named "<node name>: <task_name>"."""
-        self._tasks.append((task_name, task))
+        """Register a task; its status is named "<node name>: <task_name>". As diagnostic_updater,
+        publish it at once as OK "Node starting up" (until the first update)."""
+        with self._lock:
+            self._tasks.append((task_name, task))
+        starting = StatusBuilder()
+        starting.summary(OK, "Node starting up")
+        self._publish([(task_name, starting)])
 
     def force_update(self) -> None:
         """Publish now (e.g. on a fault) as well as on the timer."""
         self.update()
 
     def update(self) -> None:
-        node_name = self._node.get_name()  # type: ignore[attr-defined]
-        array = DiagnosticArray()
-        array.header.stamp = self._node.get_clock().now().to_msg()  # type: ignore[attr-defined]
-        for task_name, task in self._tasks:
+        with self._lock:
+            tasks = list(self._tasks)
+        results = []
+        for task_name, task in tasks:
             builder = StatusBuilder()
             try:
                 task(builder)
+                if not builder.summarized:
+                    builder.summary(ERROR, "No message was set")
             except Exception as error:  # a diagnostic task must not kill the node: report it
                 builder.summary(ERROR, f"diagnostic task failed: {error!r}")
+            results.append((task_name, builder))
+        self._publish(results)
+
+    def _publish(self, results: list[tuple[str, StatusBuilder]]) -> None:
+        node: Any = self._node
+        node_name = node.get_name()
+        array = DiagnosticArray()
+        array.header.stamp = node.get_clock().now().to_msg()
+        for task_name, builder in results:
             status = DiagnosticStatus()
             status.level = bytes([builder.level])
             status.name = f"{node_name}: {task_name}"

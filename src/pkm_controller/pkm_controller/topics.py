@@ -32,8 +32,14 @@ COMMAND_QOS = QosSpec(True, 100, False, "commands: none may be lost, none replay
 # writer drops what a stalled reader has not acknowledged once its history is full; stalls of
 # 0.2-0.4 s were measured on a loaded 2-core machine, so keep 1 s of history at 1 kHz.
 STREAM_QOS = QosSpec(True, 1000, False, "control-rate stream: recorded losslessly, 1 s of slack")
-# diagnostic_updater's default: reliable, depth 10, at about 1 Hz.
-DIAGNOSTICS_QOS = QosSpec(True, 10, False, "diagnostics at ~1 Hz, as diagnostic_updater")
+# Subscribers of /diagnostics: reliable (compatible with every publisher), depth 10 so that the
+# arrays of several nodes arriving together are all taken.
+DIAGNOSTICS_QOS = QosSpec(True, 10, False, "diagnostics at ~1 Hz from every node: keep each node's array")
+# diagnostic_updater's publisher (Jazzy, Python and C++ alike: create_publisher(DiagnosticArray,
+# '/diagnostics', 1)): keep last 1, reliable, volatile. diagnostic_aggregator publishes
+# /diagnostics_agg and /diagnostics_toplevel_state with the same depth-1 QoS.
+DIAGNOSTIC_UPDATER_QOS = QosSpec(True, 1, False,
+                                 "diagnostic_updater's publisher: keep last 1, reliable, volatile")
 # rclpy's /rosout publisher is reliable + transient local (depth 1000); a volatile reliable
 # subscriber is compatible with it.
 ROSOUT_QOS = QosSpec(True, 1000, False, "compatible with rclpy's transient-local /rosout")
@@ -65,11 +71,15 @@ MARGINS_MEASURED = TopicSpec("/pkm/margins/measured", "pkm_interfaces/msg/Singul
                              STREAM_QOS, "watchdog margins on the measured pose")
 DIAGNOSTICS = TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS,
                         "diagnostics of every node at ~1 Hz")
+DIAGNOSTICS_AGG = TopicSpec("/diagnostics_agg", "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTIC_UPDATER_QOS,
+                           "diagnostics grouped by the aggregator's analyzers, full paths (/PKM/...), 1 Hz")
+DIAGNOSTICS_TOPLEVEL = TopicSpec("/diagnostics_toplevel_state", "diagnostic_msgs/msg/DiagnosticStatus",
+                                 DIAGNOSTIC_UPDATER_QOS, "the worst level of /diagnostics_agg, 1 Hz")
 ROSOUT = TopicSpec("/rosout", "rcl_interfaces/msg/Log", ROSOUT_QOS, "log messages of every node")
 
 MACHINE_TOPICS: tuple[TopicSpec, ...] = (
     TOOL_SETPOINT, TOOL_TRAJECTORY, JOINT_COMMANDS, CONTROLLER_STATE, JOINT_STATES, TOOL_POSE,
-    MARGINS_COMMANDED, MARGINS_MEASURED, DIAGNOSTICS, ROSOUT,
+    MARGINS_COMMANDED, MARGINS_MEASURED, DIAGNOSTICS, DIAGNOSTICS_AGG, DIAGNOSTICS_TOPLEVEL, ROSOUT,
 )
 """Every topic of the machine; the recorder records all of them."""
 
@@ -84,3 +94,4 @@ CONTROLLER_NODE = "pkm_controller"
 WATCHDOG_NODE = "pkm_watchdog"
 PLANT_NODE = "pkm_plant"
 RECORDER_NODE = "pkm_recorder"
+AGGREGATOR_NODE = "pkm_diagnostic_aggregator"
