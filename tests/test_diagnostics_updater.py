@@ -4,6 +4,8 @@ by a controlled one (time.monotonic in the module)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from pkm_controller import diagnostics, errors
@@ -150,3 +152,130 @@ def test_status_builder_summary_tracking():
     assert status.message == "Desired frequency met"
     status.merge_summary(diagnostics.WARN, "halted")
     assert (status.level, status.message) == (diagnostics.WARN, "halted")
+
+
+def test_aggregator_yaml_loader_errors_name_the_file(tmp_path: Path):
+    from pkm_controller.nodes.aggregator_node import DEFAULT_CONFIG, load_analyzers
+
+    assert load_analyzers(DEFAULT_CONFIG)["path"] == "PKM"
+    with pytest.raises(errors.ConfigError, match="cannot read"):
+        load_analyzers(tmp_path / "none.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("analyzers: [unclosed\n")
+    with pytest.raises(errors.ConfigError, match="not valid YAML"):
+        load_analyzers(bad)
+    wrong = tmp_path / "wrong.yaml"
+    wrong.write_text("pkm_diagnostic_aggregator:\n  ros__parameters:\n    path: PKM\n")
+    with pytest.raises(errors.ConfigError, match=r"wrong.yaml: expected diagnostic_aggregator's layout"):
+        load_analyzers(wrong)
+
+
+def test_the_launcher_starts_the_aggregator_with_its_own_file_and_stops_it_before_the_recorder():
+    from pkm_controller import launcher
+
+    options = launcher.LaunchOptions(machine_file="m.yaml")
+    assert "aggregator" in options.selected()
+    args = launcher.ros_args("aggregator", options)
+    assert args[:3] == ["--ros-args", "-r", "__node:=pkm_diagnostic_aggregator"]
+    # Its YAML is diagnostic_aggregator's (keyed `analyzers:`), read by the node, not by rcl;
+    # it has no machine.
+    assert "--params-file" not in args and not any("machine_file" in a for a in args)
+    assert "--params-file" in launcher.ros_args("plant", options)
+    order = launcher.STOP_ORDER
+    assert order.index("plant") < order.index("aggregator") < order.index("recorder")
+
+
+class FakeNode:
+    """The few node methods the Updater uses (no ROS graph): parameters, a publisher that keeps
+    what it is given, a timer that is not run."""
+
+    def __init__(self, overrides: dict | None = None) -> None:
+        self.overrides = overrides or {}
+        self.parameters: dict = {}
+        self.descriptors: dict = {}
+        self.published: list = []
+        self.qos = None
+        self.timer_period = None
+
+    def get_name(self) -> str:
+        return "pkm_test"
+
+    def has_parameter(self, name: str) -> bool:
+        return name in self.parameters
+
+    def declare_parameter(self, name, default, descriptor):
+        self.parameters[name] = self.overrides.get(name, default)
+        self.descriptors[name] = descriptor
+
+    def get_parameter(self, name):
+        return type("P", (), {"value": self.parameters[name]})()
+
+    def create_publisher(self, msg_type, topic, qos):
+        self.qos = (topic, qos)
+        return type("Pub", (), {"publish": lambda _self, msg: self.published.append(msg)})()
+
+    def create_timer(self, period, callback):
+        self.timer_period = period
+
+    def get_clock(self):
+        from rclpy.clock import Clock
+
+        return Clock()
+
+
+def test_updater_conventions_of_diagnostic_updater():
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+    node = FakeNode()
+    updater = diagnostics.Updater(node, hardware_id="pkm/test")
+    # The period parameter, read-only, default 1 s, and the timer at that period.
+    assert node.parameters["diagnostic_updater.period"] == 1.0
+    assert node.descriptors["diagnostic_updater.period"].read_only
+    assert node.timer_period == 1.0
+    # diagnostic_updater's publisher QoS: /diagnostics, keep last 1, reliable, volatile.
+    topic, qos = node.qos
+    assert topic == "/diagnostics" and qos.depth == 1
+    assert qos.reliability == ReliabilityPolicy.RELIABLE and qos.durability == DurabilityPolicy.VOLATILE
+    # A task added: "Node starting up" (OK) at once; then the task's own status on update.
+    updater.add("loop", lambda s: s.summary(diagnostics.WARN, "slow"))
+    updater.add("silent", lambda s: s.add("x [-]", 1))
+    first = node.published[0].status[0]
+    assert (first.name, first.level, first.message) == ("pkm_test: loop", b"\x00", "Node starting up")
+    assert first.hardware_id == "pkm/test"
+    updater.update()
+    loop, silent = node.published[-1].status
+    assert (loop.level, loop.message) == (b"\x01", "slow")
+    assert (silent.level, silent.message) == (b"\x02", "No message was set")  # as diagnostic_updater
+
+
+def test_updater_period_from_the_parameter_and_a_bad_one_is_a_config_error():
+    node = FakeNode({"diagnostic_updater.period": 0.25})
+    assert diagnostics.Updater(node, hardware_id="x").period_s == 0.25 and node.timer_period == 0.25
+    with pytest.raises(errors.ConfigError, match=r"diagnostic_updater.period = -1.0"):
+        diagnostics.Updater(FakeNode({"diagnostic_updater.period": -1.0}), hardware_id="x")
+
+
+def test_the_period_is_declared_past_a_node_callback_that_refuses_unknown_parameters():
+    # The controller and the plant refuse, in their on-set-parameters callback, every name they
+    # do not own; rclpy runs that callback on declarations too.
+    from rcl_interfaces.msg import SetParametersResult
+
+    def refuse_all(params):
+        return SetParametersResult(successful=False, reason="read-only while running")
+
+    class StrictNode(FakeNode):
+        def __init__(self) -> None:
+            super().__init__()
+            self._on_set_parameters_callbacks = [refuse_all]  # rclpy's list of them
+
+        def declare_parameter(self, name, default, descriptor):
+            for callback in self._on_set_parameters_callbacks:  # as rclpy does
+                result = callback([name])
+                if not result.successful:
+                    raise ValueError(result.reason)
+            super().declare_parameter(name, default, descriptor)
+
+    node = StrictNode()
+    diagnostics.Updater(node, hardware_id="x")
+    assert node.parameters["diagnostic_updater.period"] == 1.0
+    assert node._on_set_parameters_callbacks == [refuse_all]  # restored

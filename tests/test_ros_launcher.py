@@ -43,7 +43,7 @@ def test_up_then_sigint_stops_everything_and_finalises_the_bag(spawn, tmp_path: 
     up = spawn([*UP, "--run-name", "uptest", "--bag", str(bag)], timeout_s=90, name="up")
     assert wait_for(lambda: "machine up" in up.output() or not up.running(), 45.0), up.output()
     pids = _pids(up.output())
-    assert set(pids) == {"controller", "watchdog", "plant", "recorder"}, up.output()
+    assert set(pids) == {"controller", "watchdog", "plant", "aggregator", "recorder"}, up.output()
     assert all(_alive(pid) for pid in pids.values())
     with MachineClient("launcher_test_client") as client:
         assert client.wait_ready(15.0)
@@ -81,7 +81,8 @@ def test_single_process_machine_moves_and_stops_cleanly(spawn):
     up = spawn([*UP, "--single-process", "--no-record"], timeout_s=90, name="up-single")
     assert wait_for(lambda: "machine up" in up.output() or not up.running(), 45.0), up.output()
     pids = _pids(up.output())
-    assert set(pids) == {"machine"}, up.output()  # controller, watchdog and plant in one process
+    # Controller, watchdog and plant in one process; the aggregator keeps its own.
+    assert set(pids) == {"machine", "aggregator"}, up.output()
     ws = load_machine(None).workspace
     with MachineClient("single_process_client") as client:
         assert client.wait_ready(15.0)
@@ -90,4 +91,4 @@ def test_single_process_machine_moves_and_stops_cleanly(spawn):
     up.send_signal(signal.SIGINT)
     up.popen.wait(40)
     assert up.popen.returncode == 0, up.output()
-    assert not _alive(pids["machine"])
+    assert not _alive(pids["machine"]) and not _alive(pids["aggregator"])

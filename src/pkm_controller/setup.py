@@ -28,6 +28,7 @@ setup(
             "watchdog = pkm_controller.nodes.watchdog_node:main",
             "plant = pkm_controller.nodes.plant_node:main",
             "recorder = pkm_controller.nodes.recorder_node:main",
+            "aggregator = pkm_controller.nodes.aggregator_node:main",
         ],
     },
 )

@@ -230,9 +230,32 @@ class Updater:
         node: Any = self._node
         name = self.PERIOD_PARAMETER
         if not node.has_parameter(name):  # a second Updater of the node shares it
-            node.declare_parameter(name, float(default_s), ParameterDescriptor(
+            descriptor = ParameterDescriptor(
                 description="period of the diagnostics on /diagnostics, s (diagnostic_updater's "
-                            "parameter; read at start)", read_only=True))
+                            "parameter; read at start)", read_only=True)
+            # rclpy runs a node's on-set-parameters callbacks on a declaration too, and a node's
+            # callback that refuses every name it does not own (the controller's and the plant's
+            # do) would refuse this one: declare it with those callbacks set aside (rclpy 7's
+            # list; the pinned version). Once declared, read_only refuses any change before a
+            # callback is asked.
+            callbacks = getattr(node, "_on_set_parameters_callbacks", None)
+            saved = list(callbacks) if isinstance(callbacks, list) else []
+            if isinstance(callbacks, list):
+                callbacks.clear()
+            from rclpy.exceptions import InvalidParameterTypeException
+
+            try:
+                node.declare_parameter(name, float(default_s), descriptor)
+            except InvalidParameterTypeException:
+                from pkm_controller.errors import ConfigError
+                raise ConfigError(f"{node.get_name()}: {name} must be a number of seconds "
+                                  "(e.g. 1.0)") from None
+            except Exception as error:  # never let diagnostics stop a node: default period
+                node.get_logger().warning(f"{name} not declared ({error}); period {default_s:g} s")
+                return float(default_s)
+            finally:
+                if isinstance(callbacks, list):
+                    callbacks[:] = saved
         value = node.get_parameter(name).value
         if isinstance(value, bool) or not isinstance(value, int | float) or not (
                 math.isfinite(value) and 0.0 < value <= 3600.0):

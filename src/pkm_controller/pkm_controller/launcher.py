@@ -7,11 +7,16 @@ Each node runs in its own process by default (`python -m pkm_controller.nodes.<x
 memory or one process. `single_process` runs controller, watchdog and plant in one process with
 one executor (the recorder keeps its own process, so that it can finalise its bag last).
 
+The diagnostic aggregator (pkm_diagnostic_aggregator: /diagnostics -> /diagnostics_agg) is a
+process of its own too; it reads config/aggregator.yaml itself (diagnostic_aggregator's format,
+keyed `analyzers:`), so that file is not passed as its --params-file.
+
 Readiness: a node is up when its first /diagnostics status ("<node>: ...") is seen (every pkm
 node publishes diagnostics within ~1 s of construction); the recorder is up when it prints
 `recording to <path>`. Stopping: controller first (the plant then brings the axes to a controlled
-stop), recorder last; each child by its PID with SIGINT, then SIGTERM, then SIGKILL after
-timeouts. Children also get SIGTERM from the kernel if the launcher itself dies (PR_SET_PDEATHSIG).
+stop), then the other machine nodes and the aggregator, recorder last; each child by its PID
+with SIGINT, then SIGTERM, then SIGKILL after timeouts. Children also get SIGTERM from the kernel
+if the launcher itself dies (PR_SET_PDEATHSIG).
 """
 
 from __future__ import annotations
@@ -33,12 +38,13 @@ from pkm_controller import errors, topics
 PACKAGE_DIR = Path(__file__).resolve().parent
 CONFIG_DIR = PACKAGE_DIR.parent / "config"
 
-NODES = ("controller", "watchdog", "plant", "recorder")
+NODES = ("controller", "watchdog", "plant", "aggregator", "recorder")
 NODE_NAMES = {"controller": topics.CONTROLLER_NODE, "watchdog": topics.WATCHDOG_NODE,
-              "plant": topics.PLANT_NODE, "recorder": topics.RECORDER_NODE}
+              "plant": topics.PLANT_NODE, "aggregator": topics.AGGREGATOR_NODE,
+              "recorder": topics.RECORDER_NODE}
 NODE_MODULES = {name: f"pkm_controller.nodes.{name}_node" for name in NODES}
 # Stop order: commands first (the plant stops the axes on its own), the recorder last.
-STOP_ORDER = ("controller", "watchdog", "plant", "recorder", "machine")
+STOP_ORDER = ("controller", "watchdog", "plant", "machine", "aggregator", "recorder")
 
 
 @dataclass
@@ -90,9 +96,9 @@ def ros_args(node: str, options: LaunchOptions) -> list[str]:
     """--ros-args of one node: its name, its YAML file and the overrides."""
     args = ["--ros-args", "-r", f"__node:={NODE_NAMES[node]}"]
     params_file = CONFIG_DIR / f"{node}.yaml"
-    if params_file.exists():
+    if params_file.exists() and node != "aggregator":  # the aggregator reads its YAML itself
         args += ["--params-file", str(params_file)]
-    if node != "recorder" and options.machine_file:
+    if node not in ("recorder", "aggregator") and options.machine_file:
         args += ["-p", f"machine_file:={Path(options.machine_file).resolve()}"]
     if node == "recorder":
         args += ["-p", f"run_name:={options.run_name}"]
@@ -148,6 +154,9 @@ class Launcher:
             for node in machine_nodes:
                 self._spawn(node, [python, "-m", NODE_MODULES[node], *ros_args(node, self.options)],
                             (NODE_NAMES[node],))
+        if "aggregator" in selected:
+            self._spawn("aggregator", [python, "-m", NODE_MODULES["aggregator"],
+                                       *ros_args("aggregator", self.options)], (NODE_NAMES["aggregator"],))
         if "recorder" in selected:
             self._spawn("recorder", [python, "-u", "-m", NODE_MODULES["recorder"],
                                      *ros_args("recorder", self.options)], (NODE_NAMES["recorder"],))
