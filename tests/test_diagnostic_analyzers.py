@@ -254,3 +254,44 @@ def test_bad_settings_raise_a_clear_error(settings, needle):
 def test_no_diagnostics_at_all_is_an_error_at_the_top():
     report = Aggregator({}, 0.0).report(1.0)
     assert report.statuses == [] and report.toplevel.level == ERROR
+
+
+def test_watch_renders_the_aggregated_tree_beside_the_tables():
+    import threading
+
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rich.console import Console
+
+    from pkm_controller.cli.verb.machine_verbs import aggregated_tree, render_tables
+
+    agg = Aggregator(project_config(), 0.0)
+    slow = Status("pkm_plant: servo loop", WARN, "Frequency too low. 401.0 Hz")
+    agg.add([*MACHINE[:5], slow, MACHINE[6]], 0.0)
+    statuses = {}
+    for s in agg.report(0.5).statuses:
+        statuses[s.name] = DiagnosticStatus(name=s.name, level=bytes([s.level]), message=s.message)
+
+    class Snapshot:  # what render_tables reads of a MachineClient, with no stream data yet
+        def __init__(self) -> None:
+            self._lock = threading.Lock()
+            self.diagnostics: dict = {}
+            self.aggregated = statuses
+
+        def get(self, key):
+            return None
+
+    console = Console(width=200, record=True, color_system=None)
+    console.print(render_tables(Snapshot()))
+    text = console.export_text()
+    assert "/diagnostics_agg  WARN" in text  # the top-level state
+    for line in ("PKM  WARN  Warning", "Plant  WARN  Warning",
+                 "servo loop  WARN  Frequency too low. 401.0 Hz",
+                 "control loop  OK  Desired frequency met", "Watchdog  OK  OK"):
+        assert line in text, line
+    assert "/joint_states" in text  # the live tables are there too
+    narrow = Console(width=100, record=True, color_system=None)
+    narrow.print(render_tables(Snapshot(), side_by_side=False))
+    assert "servo loop  WARN" in narrow.export_text()
+    empty = Console(width=120, record=True, color_system=None)
+    empty.print(aggregated_tree({}))
+    assert "no aggregator" in empty.export_text()

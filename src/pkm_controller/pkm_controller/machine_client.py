@@ -44,10 +44,11 @@ class MachineClient:
     ALL_STREAMS = ("state", "commanded", "measured", "joints", "command", "pose")
 
     def __init__(self, name: str = "pkm_client", history: int = 20000,
-                 streams: Sequence[str] = ALL_STREAMS) -> None:
+                 streams: Sequence[str] = ALL_STREAMS, aggregated: bool = False) -> None:
         """streams: which of ALL_STREAMS to subscribe to. Each is a 500 Hz stream whose Python
         callbacks cost CPU that the machine's own nodes need on a small host, so a command-line
-        client subscribes only to what it reads (the controller state)."""
+        client subscribes only to what it reads (the controller state). aggregated: also follow
+        /diagnostics_agg (1 Hz; the newest array's statuses by name in `aggregated`)."""
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped
@@ -66,6 +67,7 @@ class MachineClient:
             key: collections.deque(maxlen=history)
             for key in ("state", "commanded", "measured", "joints", "command", "pose")}
         self.diagnostics: dict[str, Any] = {}
+        self.aggregated: dict[str, Any] = {}  # the newest /diagnostics_agg array, by status name
         self._listeners: list[Callable[[str, Any], None]] = []
         stream = conversions.qos_profile(topics.STREAM_QOS)
         command = conversions.qos_profile(topics.COMMAND_QOS)
@@ -82,6 +84,9 @@ class MachineClient:
                 self.node.create_subscription(msg_type, topic, self._store(key), stream)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
                                       conversions.qos_profile(topics.DIAGNOSTICS.qos))
+        if aggregated:
+            self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS_AGG.name, self._on_aggregated,
+                                          conversions.qos_profile(topics.DIAGNOSTICS.qos))
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -108,6 +113,10 @@ class MachineClient:
         with self._lock:
             for status in msg.status:
                 self.diagnostics[status.name] = status
+
+    def _on_aggregated(self, msg: Any) -> None:
+        with self._lock:  # each array is the whole tree: replace, so that removed items go
+            self.aggregated = {status.name: status for status in msg.status}
 
     def add_listener(self, listener: Callable[[str, Any], None]) -> None:
         """Call listener(key, msg) on every stored message (from the spin thread)."""

@@ -17,7 +17,7 @@ from typing import Any
 from pkm_controller import errors
 from pkm_controller.cli.verb import Verb
 
-NODE_CHOICES = ("controller", "watchdog", "plant", "recorder")
+NODE_CHOICES = ("controller", "watchdog", "plant", "aggregator", "recorder")
 _STATUS_NAMES = {0: "OK", 1: "REFUSED_NON_FINITE", 2: "REFUSED_FRAME", 3: "REFUSED_STALE",
                  4: "REFUSED_OUTSIDE_WORKSPACE", 5: "REFUSED_UNREACHABLE", 6: "REFUSED_JOINT_LIMIT",
                  7: "REFUSED_SINGULARITY", 8: "REFUSED_DISABLED", 9: "HALTED_BY_WATCHDOG", 10: "FAULT"}
@@ -35,14 +35,16 @@ def _finite(value: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number: {value!r}") from None
 
 
-def _client(name: str, streams: tuple[str, ...] | None = None) -> Any:
+def _client(name: str, streams: tuple[str, ...] | None = None, aggregated: bool = False) -> Any:
     """A MachineClient; streams = None subscribes to every stream (watch), ("state",) to the
     controller state only (move, run, demo: what they follow, and nothing more to process)."""
     try:
         from pkm_controller.machine_client import MachineClient
     except ImportError as error:  # no rclpy or no pkm_interfaces build
         raise errors.RosEnvironmentError(f"ROS environment missing: {error}") from None
-    return MachineClient(name) if streams is None else MachineClient(name, streams=streams)
+    if streams is None:
+        return MachineClient(name, aggregated=aggregated)
+    return MachineClient(name, streams=streams, aggregated=aggregated)
 
 
 def _wait_machine(client: Any, timeout_s: float) -> None:
@@ -69,7 +71,7 @@ def _print_result(result: Any, what: str) -> int:
 
 class UpVerb(Verb):
     name = "up"
-    help = "bring up the simulated machine (controller, watchdog, plant, recorder) until Ctrl-C"
+    help = "bring up the simulated machine (controller, watchdog, plant, aggregator, recorder) until Ctrl-C"
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--machine", default="", help="machine YAML file (default: config/machine.yaml)")
@@ -304,8 +306,42 @@ def _watchdog_level(status: int) -> int:
     return {0: 0, 1: 1, 6: 1, 5: 1, 2: 2, -1: 2, 7: 3}.get(status, 2)
 
 
-def render_tables(client: Any) -> Any:
-    """A rich renderable of the machine's live state (margins, joints, controller, diagnostics)."""
+def aggregated_tree(aggregated: dict[str, Any]) -> Any:
+    """A rich Tree of the /diagnostics_agg statuses (by name, full paths such as
+    /PKM/Controller/control loop), each path segment a branch with its level and message; the
+    root shows the top-level state (diagnostic_aggregator's rule over every item)."""
+    from rich.text import Text
+    from rich.tree import Tree
+
+    from pkm_controller.conversions import diagnostic_level
+    from pkm_controller.diagnostic_analyzers import toplevel_level
+
+    levels = {name: diagnostic_level(status.level) for name, status in aggregated.items()}
+    top = toplevel_level(list(levels.values()))
+    root = Tree(Text.assemble("/diagnostics_agg  ", (_LEVEL_NAME[top], _LEVEL_STYLE[top]),
+                              "" if aggregated else "  (no aggregator: is pkm_diagnostic_aggregator up?)"))
+    branches: dict[str, Any] = {"": root}
+    for name in sorted(aggregated, key=lambda n: [part for part in n.split("/") if part]):
+        parts = [part for part in name.split("/") if part]
+        for depth in range(1, len(parts) + 1):
+            path = "/".join(parts[:depth])
+            if path in branches:
+                continue
+            status = aggregated.get("/" + path)
+            if status is None:
+                label = Text(parts[depth - 1])
+            else:
+                level = levels["/" + path]
+                label = Text.assemble(parts[depth - 1], "  ",
+                                      (_LEVEL_NAME.get(level, str(level)), _LEVEL_STYLE.get(level, "red")),
+                                      "  ", status.message)
+            branches[path] = branches["/".join(parts[:depth - 1])].add(label)
+    return root
+
+
+def render_tables(client: Any, side_by_side: bool = True) -> Any:
+    """A rich renderable of the machine's live state (margins, joints, controller, diagnostics)
+    with the aggregated diagnostics tree beside it (below it when not side_by_side)."""
     from rich.console import Group
     from rich.table import Table
     from rich.text import Text
@@ -358,12 +394,24 @@ def render_tables(client: Any) -> Any:
         level = diagnostic_level(status.level)
         diag.add_row(name, Text(_LEVEL_NAME.get(level, str(level)), style=_LEVEL_STYLE.get(level, "red")),
                      status.message, status.hardware_id)
-    return Group(controller, margins, joints, diag)
+    tables = Group(controller, margins, joints, diag)
+    with client._lock:
+        aggregated = dict(getattr(client, "aggregated", {}))
+    tree = aggregated_tree(aggregated)
+    if not side_by_side:
+        return Group(tables, tree)
+    from rich.table import Table as Grid
+
+    layout = Grid.grid(expand=True)
+    layout.add_column(ratio=3)
+    layout.add_column(ratio=2)
+    layout.add_row(tables, tree)
+    return layout
 
 
 class WatchVerb(Verb):
     name = "watch"
-    help = "live terminal table of margins, joint states and diagnostics"
+    help = "live terminal table of margins, joint states and diagnostics, beside the aggregated tree"
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--once", action="store_true", help="print one snapshot and exit")
@@ -374,20 +422,21 @@ class WatchVerb(Verb):
         from rich.console import Console
         from rich.live import Live
 
-        client = _client("pkm_watch")
+        client = _client("pkm_watch", aggregated=True)
         try:
             console = Console()
+            wide = console.width >= 160  # the tree beside the tables; below them on a narrow terminal
             if args.once:
                 # Diagnostics come at ~1 Hz: gather a little before the snapshot.
                 client.wait_for(lambda: client.get("joints") is not None and len(client.diagnostics) >= 3,
                                 args.wait)
                 time.sleep(min(1.2, args.wait))
-                console.print(render_tables(client))
+                console.print(render_tables(client, side_by_side=wide))
                 return 0 if client.get("joints") is not None else 1
-            with Live(render_tables(client), console=console, refresh_per_second=args.rate) as live:
+            with Live(render_tables(client, wide), console=console, refresh_per_second=args.rate) as live:
                 while True:
                     time.sleep(1.0 / args.rate)
-                    live.update(render_tables(client))
+                    live.update(render_tables(client, console.width >= 160))
         finally:
             client.close()
 
