@@ -38,7 +38,8 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 # --- 1. virtual environment ----------------------------------------------------------------
-lock_hash=$(hash_files "$ROOT/requirements.lock")
+# Relative to ROOT: git worktrees that share one .venv (a symlink) agree on the hash of one lock.
+lock_hash=$(cd "$ROOT" && hash_files requirements.lock)
 if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$VENV/.pkm-lock" 2>/dev/null)" != "$lock_hash" ]; then
   PY=${PKM_PYTHON:-python3}
   if ! "$PY" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null; then
