@@ -402,7 +402,7 @@ def observer_coverage(bag: str, observed: dict[str, list[int]]) -> dict[str, tup
     return coverage
 
 
-def measure_machine(rate: float, layout: str, moves: int, feed: float, priority: int = 0) -> dict[str, Any]:
+def measure_machine(rate: float, layout: str, moves: int, feed: float, priority: int) -> dict[str, Any]:
     from pkm_controller.launcher import Launcher, LaunchOptions
 
     targets = nominal_targets(moves)
@@ -491,7 +491,7 @@ def measure_demo_loop(minutes: float) -> dict[str, Any]:
 
 def print_machine(m: dict[str, Any], floor: dict[str, float], pingpong: dict[str, float]) -> None:
     p = m["period"]
-    fifo = f", SCHED_FIFO {m['priority']}" if m["priority"] else ""
+    fifo = f", SCHED_FIFO {m['priority']}" if m["priority"] else ", normal scheduling"
     print(f"\n== {m['layout']}-process, control rate {m['rate']:g} Hz{fifo} ({m['moves']} moves, "
           f"{m['window_s']:.0f} s)")
     print(f"{'':34s} {'machine':>12s} {'bare rclpy floor':>18s}")
@@ -524,8 +524,8 @@ def main() -> int:
     parser.add_argument("--layouts", nargs="+", default=["multi", "single"], choices=["multi", "single"])
     parser.add_argument("--floor-seconds", type=float, default=8.0,
                         help="window of each floor measurement, s")
-    parser.add_argument("--realtime-priority", type=int, nargs="+", default=[0],
-                        help="SCHED_FIFO priorities of the loops to measure (0 = none)")
+    parser.add_argument("--realtime-priority", type=int, nargs="+", default=[50],
+                        help="SCHED_FIFO priorities of the loops to measure (0 = normal scheduling)")
     parser.add_argument("--demo-minutes", type=float, default=0.0, help="also loop the demo part this long")
     parser.add_argument("--json", default="", help="also write the results to this file")
     parser.add_argument("--role", nargs="+", help=argparse.SUPPRESS)

@@ -61,8 +61,8 @@ class LaunchOptions:
     quiet: bool = False
     rate_hz: float | None = None
     """Control rate of the whole machine (Hz); None = the nodes' parameter files (500 Hz)."""
-    realtime_priority: int = 0
-    """SCHED_FIFO priority of the machine nodes' loop threads; 0 = the parameter files (none)."""
+    realtime_priority: int | None = None
+    """SCHED_FIFO priority of the machine nodes' loop threads (0 = off); None = the nodes' default."""
 
     def selected(self) -> list[str]:
         chosen = list(self.only) if self.only else list(NODES)
@@ -109,7 +109,7 @@ def ros_args(node: str, options: LaunchOptions) -> list[str]:
         if options.bag_path:
             args += ["-p", f"output_path:={Path(options.bag_path).resolve()}"]
     args += [a for override in rate_overrides(node, options.rate_hz) for a in ("-p", override)]
-    if options.realtime_priority and node in ("controller", "watchdog", "plant"):
+    if options.realtime_priority is not None and node in ("controller", "watchdog", "plant"):
         args += ["-p", f"realtime_priority:={int(options.realtime_priority)}"]
     for override in options.params.get(node, []):
         args += ["-p", override]

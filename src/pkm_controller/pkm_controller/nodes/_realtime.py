@@ -12,10 +12,14 @@ loop, not a set of callbacks:
 - write: the outputs are published as CDR bytes built by `pkm_controller.cdr` (~4 us each).
 The executor keeps only what is rare (services, parameters, the 1 Hz diagnostics), so it sleeps.
 
-`ControlLoop` sleeps to absolute deadlines (no drift), reduces its timer slack to 1 us, and
-optionally runs under SCHED_FIFO (parameter realtime_priority; refused without the privilege, which
-is then logged once). Periods that could not be kept are skipped, not run in a burst: the cores
-catch up in limiter time (see controller_core).
+`ControlLoop` sleeps to absolute deadlines (no drift), reduces its timer slack to 1 us, and runs
+under SCHED_FIFO at parameter realtime_priority (default DEFAULT_REALTIME_PRIORITY; 0 = off; where
+the system refuses it, without root or CAP_SYS_NICE, it says so once and runs unprioritised).
+Measured here under load (README "Benchmarks"): SCHED_FIFO is what keeps the period error p99
+below 0.5 ms when other jobs share the 2 cores. Linux's RT throttling (sched_rt_runtime_us) still
+leaves 5 % of each core to the other threads, so a runaway loop cannot lock the machine up.
+Periods that could not be kept are skipped, not run in a burst: the cores catch up in limiter time
+(see controller_core).
 """
 
 from __future__ import annotations
@@ -32,6 +36,9 @@ from typing import Any
 
 from rclpy.callback_groups import CallbackGroup
 
+DEFAULT_REALTIME_PRIORITY = 50
+"""SCHED_FIFO priority of the loops by default: ros2_control's controller manager asks for 50 for
+its update thread and falls back with a warning where the system refuses; so does ControlLoop."""
 _PR_SET_TIMERSLACK = 29
 _TIMER_SLACK_NS = 1000
 

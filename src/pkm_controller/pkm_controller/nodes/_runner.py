@@ -6,6 +6,7 @@ Kept out of the node classes so that each node file holds one node and nothing e
 
 from __future__ import annotations
 
+import gc
 import signal
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -25,6 +26,10 @@ def start_loop(nodes: Sequence[Any], name: str) -> Any:
                        logger=stepped[0].get_logger(), realtime_priority=priority)
     for node in stepped:
         node.loop_stats = loop.stats
+    # Everything built so far (modules, rclpy, the nodes) lives as long as the process: moved out
+    # of the collector's generations, so that a full collection in the loop stays short.
+    gc.collect()
+    gc.freeze()
     loop.start()
     return loop
 
@@ -99,6 +104,18 @@ def declare_watchdog_config(node: Any, stale_timeout_s: float) -> Any:
                       "decelerate_threshold factor when leaving (hysteresis), >= 1")
     return safety.WatchdogConfig(decelerate_threshold=decelerate, halt_threshold=halt,
                                  leaving_multiplier=leaving, stale_timeout_s=stale_timeout_s)
+
+
+def declare_realtime_priority(node: Any) -> int:
+    """Declare realtime_priority (the SCHED_FIFO priority of the node's loop) and return it."""
+    from pkm_controller.nodes._realtime import DEFAULT_REALTIME_PRIORITY
+
+    value = declare(node, "realtime_priority", DEFAULT_REALTIME_PRIORITY,
+                    "SCHED_FIFO priority (1-99) of the loop thread; 0 = normal scheduling", read_only=True)
+    if not (isinstance(value, int) and 0 <= value <= 99):
+        from pkm_controller.errors import ConfigError
+        raise ConfigError(f"realtime_priority = {value!r}: must be an integer in [0, 99]")
+    return value
 
 
 def load_geometry(machine_file: str) -> Any:

@@ -29,7 +29,13 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pkm_controller import controller_core, conversions, diagnostics, errors, topics, trajectory
 from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_all, take_newest
-from pkm_controller.nodes._runner import declare, declare_watchdog_config, load_geometry, run_node
+from pkm_controller.nodes._runner import (
+    declare,
+    declare_realtime_priority,
+    declare_watchdog_config,
+    load_geometry,
+    run_node,
+)
 
 # Parameters a running controller accepts changes of; the others need a restart.
 _RUNTIME_PARAMETERS = {"command_timeout_s", "require_watchdog", "watchdog_timeout_s",
@@ -49,8 +55,7 @@ class ControllerNode(Node):
         if not (math.isfinite(rate) and 1.0 <= rate <= 5000.0):
             raise errors.ConfigError(f"control_rate_hz = {rate!r}: must be within [1, 5000] Hz")
         self.period_s = 1.0 / rate
-        self.realtime_priority = declare(self, "realtime_priority", 0,
-                                         "SCHED_FIFO priority of the control loop thread, 0 = none")
+        self.realtime_priority = declare_realtime_priority(self)
         defaults = controller_core.ControllerConfig()
         limiter_defaults = trajectory.LimiterConfig()
         watchdog_timeout = declare(self, "watchdog_timeout_s", defaults.watchdog_timeout_s,

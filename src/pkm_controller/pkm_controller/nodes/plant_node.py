@@ -33,7 +33,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pkm_controller import conversions, diagnostics, errors, kinematics, plant_core, plant_model, topics
 from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_all
-from pkm_controller.nodes._runner import declare, load_geometry, run_node
+from pkm_controller.nodes._runner import declare, declare_realtime_priority, load_geometry, run_node
 
 _FAULT_PARAMETERS = ("lost_feedback", "stuck_axis", "noise_std")
 
@@ -61,8 +61,7 @@ class PlantNode(Node):
         stuck = declare(self, "stuck_axis", -1, "fault injection: index of a stuck axis, -1 none")
         noise = declare(self, "noise_std", 0.0, "fault injection: position noise, m")
         seed = declare(self, "seed", 0, "seed of the noise")
-        self.realtime_priority = declare(self, "realtime_priority", 0,
-                                         "SCHED_FIFO priority of the loop thread, 0 = none")
+        self.realtime_priority = declare_realtime_priority(self)
         if not (math.isfinite(rate) and 10.0 <= rate <= 10000.0):
             raise errors.ConfigError(f"plant_rate_hz = {rate!r}: must be within [10, 10000] Hz")
         servo_period_s = 1.0 / rate

@@ -22,7 +22,13 @@ from sensor_msgs.msg import JointState
 
 from pkm_controller import conversions, diagnostics, safety, topics, watchdog_core
 from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_all
-from pkm_controller.nodes._runner import declare, declare_watchdog_config, load_geometry, run_node
+from pkm_controller.nodes._runner import (
+    declare,
+    declare_realtime_priority,
+    declare_watchdog_config,
+    load_geometry,
+    run_node,
+)
 
 
 class WatchdogNode(Node):
@@ -34,8 +40,7 @@ class WatchdogNode(Node):
         rate = declare(self, "loop_rate_hz", 500.0,
                        "rate of the loop that takes and evaluates every sample (the control rate), Hz")
         self.period_s = 1.0 / rate
-        self.realtime_priority = declare(self, "realtime_priority", 0,
-                                         "SCHED_FIFO priority of the loop thread, 0 = none")
+        self.realtime_priority = declare_realtime_priority(self)
         stale_s = declare(self, "stale_timeout_s", safety.WatchdogConfig().stale_timeout_s,
                           "an input silent for longer than this is STALE, s")
         self.config = declare_watchdog_config(self, stale_s)

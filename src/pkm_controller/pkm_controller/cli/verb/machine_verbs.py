@@ -95,9 +95,10 @@ class UpVerb(Verb):
         parser.add_argument("--rate", type=_rate, default=None, metavar="HZ",
                             help="control rate of the whole machine, Hz (default: the nodes' parameter "
                                  "files, 500 Hz)")
-        parser.add_argument("--realtime-priority", type=int, default=0, metavar="N",
-                            help="run the control loops under SCHED_FIFO priority N (1-99; needs the "
-                                 "privilege, e.g. root or CAP_SYS_NICE; default: off)")
+        parser.add_argument("--realtime-priority", type=int, default=None, choices=range(100), metavar="N",
+                            help="SCHED_FIFO priority of the control loops, 1-99, 0 = normal scheduling "
+                                 "(default: the nodes' parameter, 50; without root or CAP_SYS_NICE the "
+                                 "loops say so and run unprioritised)")
 
     def main(self, args: argparse.Namespace) -> int:
         from pkm_controller.launcher import Launcher, LaunchOptions
