@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-os.environ.setdefault("ROS_DOMAIN_ID", str(200 + os.getpid() % 30))
+os.environ.setdefault("ROS_DOMAIN_ID", str(121 + os.getpid() % 25))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 OPTIONS = ("executor-typed", "events-typed", "loop-typed", "loop-raw")

@@ -26,7 +26,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("ROS_DOMAIN_ID", str(230 + os.getpid() % 20))
+os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 20))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
@@ -193,7 +193,7 @@ def publish_costs() -> dict[str, float]:
         results[f"publish bytes, {count} subscriber(s): median"] = samples[len(samples) // 2] * 1e6
         results[f"publish bytes, {count} subscriber(s): p90"] = samples[int(len(samples) * 0.9)] * 1e6
     for sink in sinks:
-        sink.terminate()
+        sink.kill()  # by PID; the sinks hold nothing worth a clean shutdown
         sink.wait(10)
     return results
 
