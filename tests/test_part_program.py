@@ -96,7 +96,7 @@ def test_gcode_unspecified_axes_keep_the_start_pose() -> None:
 
 
 @pytest.mark.parametrize(("text", "line", "word"), [
-    ("G21\nG20 X1\n", 2, "G20"),                 # inches refused
+    ("G21\nG18 X1\n", 2, "G18"),                 # one plane: G18 refused
     ("G0 X0\nG2 X1 Y1\n", 2, "G2"),              # unsupported G code
     ("G0 X0\n\nG1 F100 Z10\n", 3, "Z10"),        # unsupported word, named
     ("G1 X10\n", 1, "feed"),                     # G1 with no F ever
@@ -105,7 +105,7 @@ def test_gcode_unspecified_axes_keep_the_start_pose() -> None:
     ("G0 X1 (open comment\n", 1, "not closed"),  # unclosed comment
     ("G0 X1\nG0 X1 ?\n", 2, "?"),                # garbage
     ("G0 G1 X1\n", 1, "two motion"),             # two motion words
-    ("M3\n", 1, "M3"),                           # unsupported M code
+    ("M98\n", 1, "M98"),                         # unsupported M code
     ("G0 X1 X2\n", 1, "twice"),                  # axis twice
     ("G1 F0 X1\n", 1, "F0"),                     # zero feed
     ("G0 Xnan\n", 1, "Xnan"),                    # not a number
@@ -208,10 +208,10 @@ def test_g64_blending_is_modal_and_g61_ends_it() -> None:
                                                  ("rapid", True)]
 
 
-def test_g64_with_a_path_tolerance_is_refused_naming_the_line() -> None:
-    with pytest.raises(errors.PartProgramError) as error:
-        parse_gcode("G21 G90 F600\nG64 P0.1\nG1 X1\n", "tol.ngc")
-    assert error.value.line == 2 and "G64" in str(error.value)
+def test_g64_with_a_path_tolerance_is_carried_by_the_blended_moves() -> None:
+    # Issue 11: G64 P is accepted (it was refused); the tolerance (mm -> m) rides on the steps.
+    steps = parse_gcode("G21 G90 F600\nG64 P0.1\nG1 X1\nG61\nG1 X2\n", "tol.ngc")
+    assert [(s.blend, s.blend_tolerance) for s in steps] == [(True, pytest.approx(1e-4)), (False, None)]
 
 
 def test_csv_rows_are_exact_stops() -> None:
