@@ -108,3 +108,59 @@ def test_a_dwell_or_a_later_departure_still_stops_exactly() -> None:
 def test_negative_blend_tolerance_is_a_configuration_error() -> None:
     with pytest.raises(errors.ConfigError):
         LimiterConfig(blend_tolerance=-1e-3)
+
+
+# ---- per-waypoint tolerance (a part program's G61 / G64 P) -------------------------------------
+
+def _stops_at(steps: list[LimiterStep], w: Waypoint) -> bool:
+    return any(math.dist(s.pose, (w.x, w.y, w.beta)) < 1e-9 and _speed(s) == 0.0 for s in steps)
+
+
+def test_a_waypoint_tolerance_overrides_the_config() -> None:
+    path = _dense_arc(6)
+    # Config exact stop; waypoint 2 blends within 1 mm: no stop there, a stop at waypoint 3.
+    path[2] = replace(path[2], blend_tolerance=1e-3)
+    steps = _run_path(CONFIG, path)
+    assert steps[-1].arrived and not _stops_at(steps, path[2]) and _stops_at(steps, path[3])
+    # Config blends; waypoint 3 asks for an exact stop (G61): it stops there only.
+    path = [replace(w, blend_tolerance=0.0) if i == 3 else w for i, w in enumerate(_dense_arc(6))]
+    steps = _run_path(replace(CONFIG, blend_tolerance=1e-3), path)
+    assert steps[-1].arrived and _stops_at(steps, path[3]) and not _stops_at(steps, path[2])
+
+
+def test_a_bad_waypoint_tolerance_is_refused() -> None:
+    limiter = CartesianLimiter(CONFIG, GEOMETRY, (_dense_arc(1)[0].x, _dense_arc(1)[0].y, 0.0))
+    for bad in (-1e-3, math.nan, math.inf):
+        with pytest.raises(errors.InputError):
+            limiter.set_path([replace(_dense_arc(2)[1], blend_tolerance=bad)])
+
+
+def test_waypoints_from_program_keep_the_path_mode() -> None:
+    from pkm_controller.part_program import parse_gcode
+    from pkm_controller.trajectory import waypoints_from_program
+
+    text = ("G21 G90 F600\nG1 X1\nG64\nG1 X2\nG64 P0.05\nG1 X3\nG1 X4\nM0\nG1 X5 G4 P1\nG61\n"
+            "G1 X6\nG0 X7\n")
+    waypoints = waypoints_from_program(parse_gcode(text, "p.ngc"), CONFIG, (0.0, 0.0, 0.0))
+    assert [(round(w.x * 1e3, 6), w.blend_tolerance, w.dwell_s) for w in waypoints] == [
+        (1.0, 0.0, 0.0),             # G61 (the default): an exact stop
+        (2.0, None, 0.0),            # G64: the limiter's own tolerance
+        (3.0, pytest.approx(5e-5), 0.0),  # G64 P0.05 mm
+        (4.0, 0.0, 1.0),             # the pause (M0) stops here exactly; the dwell of line 9 holds
+        (5.0, pytest.approx(5e-5), 0.0),  # (G4 comes before the motion of its line)
+        (6.0, 0.0, 0.0),
+        (7.0, 0.0, 0.0),
+    ]
+    assert waypoints[-1].feed == CONFIG.max_feed  # a rapid
+
+
+def test_duration_helpers() -> None:
+    from pkm_controller.trajectory import MIN_FEED, effective_feed, trapezoid_duration
+
+    assert effective_feed(CONFIG, 0.0) == CONFIG.default_feed
+    assert effective_feed(CONFIG, 10.0) == CONFIG.max_feed
+    assert effective_feed(CONFIG, 1e-9) == MIN_FEED
+    # Trapezoid: 0.1 m at 0.05 m/s with 1 m/s^2: cruise 0.1 / 0.05 plus one ramp time 0.05 s.
+    assert trapezoid_duration(0.1, 0.05, 1.0) == pytest.approx(2.05)
+    # Triangle: 1 mm, never reaching 0.05 m/s: 2 sqrt(d / a).
+    assert trapezoid_duration(1e-3, 0.05, 1.0) == pytest.approx(2.0 * math.sqrt(1e-3))

@@ -33,7 +33,10 @@ How a move is shaped (the choices, written down):
   so the corner is rounded instead of stopped at, and a dense stream of waypoints runs without
   stop-and-go. The last waypoint is always reached exactly. Waypoint i is not reached earlier than
   its time_from_start_s (the departure toward it is delayed by the estimated duration of the
-  move), and after arriving the reference waits for the waypoint's dwell_s.
+  move), and after arriving the reference waits for the waypoint's dwell_s. A waypoint may carry
+  its own blend_tolerance (a part program's G61 / G64 P, see waypoints_from_program); the
+  controller's waypoints come from ToolTrajectory messages, which have no such field, and use
+  the config's.
 """
 
 from __future__ import annotations
@@ -101,10 +104,33 @@ class LimiterConfig:
                 f"limiter default_feed {self.default_feed} m/s exceeds max_feed {self.max_feed} m/s")
 
 
+def effective_feed(config: LimiterConfig, feed: float) -> float:
+    """The feed (m/s) the limiter uses for a requested feed: 0 = config.default_feed, else
+    clamped to [MIN_FEED, config.max_feed]."""
+    return min(config.max_feed, max(MIN_FEED, feed)) if feed > 0.0 else config.default_feed
+
+
+def beta_scale(config: LimiterConfig, feed: float) -> float:
+    """k (m/rad) of the scaled space (x, y, k beta) at an effective feed (m/s): see the module
+    docstring."""
+    return max(feed / config.max_beta_rate, config.max_accel / config.max_beta_accel)
+
+
+def trapezoid_duration(distance: float, speed: float, accel: float) -> float:
+    """Time (s) to travel distance (m) from rest to rest at most at speed (m/s) with a
+    trapezoidal (or, when short, triangular) profile of acceleration accel (m/s^2)."""
+    if distance <= speed * speed / accel:
+        return 2.0 * math.sqrt(distance / accel)
+    return distance / speed + speed / accel
+
+
 @dataclass(frozen=True)
 class Waypoint:
     """One waypoint of a path: pose (m, m, rad), feed toward it (m/s; 0 = default feed), not
-    reached earlier than time_from_start_s (s from set_path), then held for dwell_s (s)."""
+    reached earlier than time_from_start_s (s from set_path), then held for dwell_s (s).
+    blend_tolerance (m, scaled metric): the blend into the next waypoint for this one (0 = an
+    exact stop here, as G61; a value = G64 P); None = the limiter's config.blend_tolerance.
+    A ToolTrajectory message has no such field: the controller's waypoints always use None."""
 
     time_from_start_s: float
     x: float
@@ -112,6 +138,7 @@ class Waypoint:
     beta: float
     feed: float = 0.0
     dwell_s: float = 0.0
+    blend_tolerance: float | None = None
 
 
 @dataclass(frozen=True)
@@ -210,7 +237,9 @@ class CartesianLimiter:
             raise errors.InputError("empty path")
         for i, w in enumerate(waypoints):
             numbers = (w.time_from_start_s, w.x, w.y, w.beta, w.feed, w.dwell_s)
-            if not all(math.isfinite(v) for v in numbers) or w.feed < 0.0 or w.dwell_s < 0.0:
+            tol = w.blend_tolerance
+            if not all(math.isfinite(v) for v in numbers) or w.feed < 0.0 or w.dwell_s < 0.0 or (
+                    tol is not None and not (math.isfinite(tol) and tol >= 0.0)):
                 raise errors.InputError(f"waypoint {i} is not usable: {w}")
         self._path = list(waypoints)
         self._path_index = 0
@@ -386,26 +415,20 @@ class CartesianLimiter:
     # ---- internals ---------------------------------------------------------------------------
 
     def _scale_factor(self, feed: float) -> float:
-        cfg = self.config
-        return max(feed / cfg.max_beta_rate, cfg.max_accel / cfg.max_beta_accel)
+        return beta_scale(self.config, feed)
 
     def _start_move(self, goal: Vec3, feed: float) -> None:
-        cfg = self.config
-        self._feed = min(cfg.max_feed, max(MIN_FEED, feed)) if feed > 0.0 else cfg.default_feed
+        self._feed = effective_feed(self.config, feed)
         self._k = self._scale_factor(self._feed)
         self._goal = goal
 
     def _move_duration(self, w: Waypoint) -> float:
         """Estimated duration (s) of a move from the current pose at rest to w (trapezoid)."""
-        cfg = self.config
-        feed = min(cfg.max_feed, max(MIN_FEED, w.feed)) if w.feed > 0.0 else cfg.default_feed
+        feed = effective_feed(self.config, w.feed)
         k = self._scale_factor(feed)
         x, y, b = self._pose
         d = math.sqrt((w.x - x) ** 2 + (w.y - y) ** 2 + (k * (w.beta - b)) ** 2)
-        a = cfg.max_accel
-        if d <= feed * feed / a:
-            return 2.0 * math.sqrt(d / a)
-        return d / feed + feed / a
+        return trapezoid_duration(d, feed, self.config.max_accel)
 
     def _advance_path(self) -> None:
         """Path bookkeeping at the start of a period: departures, arrivals, dwells."""
@@ -443,9 +466,10 @@ class CartesianLimiter:
         once within blend_tolerance of it (no dwell at it, and the next one may depart)."""
         cfg = self.config
         last = self._path_index >= len(self._path) - 1
-        if cfg.blend_tolerance <= 0.0 or last or current.dwell_s > 0.0 or self._goal is None:
+        tolerance = cfg.blend_tolerance if current.blend_tolerance is None else current.blend_tolerance
+        if tolerance <= 0.0 or last or current.dwell_s > 0.0 or self._goal is None:
             return
-        if self._distance_to(self._goal) > cfg.blend_tolerance:
+        if self._distance_to(self._goal) > tolerance:
             return
         nxt = self._path[self._path_index + 1]
         if self._t - self._path_t0 + 1e-12 < nxt.time_from_start_s - self._move_duration(nxt):
@@ -584,8 +608,11 @@ def waypoints_from_program(steps: Sequence[ProgramStep], config: LimiterConfig,
                            start_pose: Vec3) -> list[Waypoint]:
     """Limiter waypoints of a parsed part program: a feed move keeps its feed (0 = default), a
     rapid runs at config.max_feed, a dwell becomes the dwell_s of the waypoint before it (of a
-    waypoint at start_pose when the program starts with a dwell). No times: each waypoint is
-    executed as soon as the previous one is reached (time_from_start_s = 0)."""
+    waypoint at start_pose when the program starts with a dwell). The path mode is kept: a step
+    that does not blend (G61) is an exact stop (blend_tolerance 0), a blended one keeps its G64 P
+    tolerance (None: config.blend_tolerance); a pause (M0/M1: the limiter has no user to wait for)
+    is an exact stop at the waypoint before it. No times: each waypoint is executed as soon as the
+    previous one is reached (time_from_start_s = 0)."""
     waypoints: list[Waypoint] = []
     for step in steps:
         if step.kind == "dwell":
@@ -595,6 +622,11 @@ def waypoints_from_program(steps: Sequence[ProgramStep], config: LimiterConfig,
             else:
                 waypoints.append(Waypoint(0.0, *start_pose, feed=0.0, dwell_s=step.dwell_s))
             continue
+        if step.kind == "pause":
+            if waypoints:
+                waypoints[-1] = replace(waypoints[-1], blend_tolerance=0.0)
+            continue
         feed = config.max_feed if step.kind == "rapid" else step.feed
-        waypoints.append(Waypoint(0.0, step.x, step.y, step.beta, feed=feed))
+        tolerance = step.blend_tolerance if step.blend else 0.0
+        waypoints.append(Waypoint(0.0, step.x, step.y, step.beta, feed=feed, blend_tolerance=tolerance))
     return waypoints
