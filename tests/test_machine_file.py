@@ -128,3 +128,35 @@ def test_dump_refuses_a_square_off_the_centre():
     g = Geometry(center=(0.1, 0.0), workspace=Workspace((0.0, 0.0), 0.5, 0.0))
     with pytest.raises(ConfigError):
         dump_machine(g)
+
+
+# ---- G-code work offsets (optional) -------------------------------------------------------------
+
+def test_work_offsets_are_optional_and_read_by_code(tmp_path):
+    from pkm_controller.machine import load_work_offsets
+
+    assert load_work_offsets(None) == {}
+    text = default_machine_path().read_text() + ("work_offsets:\n  G54: [0.1, -0.05, 0.0]\n"
+                                                  "  G59.3: [0.0, 0.0, 0.2]\n")
+    path = tmp_path / "offsets.yaml"
+    path.write_text(text)
+    assert load_work_offsets(path) == {"G54": (0.1, -0.05, 0.0), "G59.3": (0.0, 0.0, 0.2)}
+    assert load_machine(path) == load_machine(None)  # the kinematic machine is the same
+
+
+@pytest.mark.parametrize(("offsets", "field"), [
+    ("{G60: [0, 0, 0]}", "work_offsets.G60"),
+    ("{G54: [0, 0]}", "work_offsets.G54"),
+    ("{G55: [0, .nan, 0]}", "work_offsets.G55[1]"),
+    ("{G56: [0, 0, x]}", "work_offsets.G56[2]"),
+    ("[1, 2, 3]", "work_offsets"),
+])
+def test_bad_work_offsets_name_the_field(tmp_path, offsets, field):
+    from pkm_controller.machine import load_work_offsets
+
+    path = tmp_path / "bad.yaml"
+    path.write_text(default_machine_path().read_text() + f"work_offsets: {offsets}\n")
+    for load in (load_machine, load_work_offsets):
+        with pytest.raises(MachineFileError) as info:
+            load(path)
+        assert info.value.field == field

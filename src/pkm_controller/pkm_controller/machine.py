@@ -4,8 +4,8 @@ Uses PyYAML, so it is not part of the numpy-only core. Every field is validated 
 error names the file, the field (dotted path, e.g. `joint_limits.rho2.lower`) and the bad value
 (`errors.MachineFileError`).
 
-Schema (all keys required except `thresholds.singular_tolerance`; `workspace` and
-`joint_limits` may be `null`; no other keys allowed):
+Schema (all keys required except `thresholds.singular_tolerance` and `work_offsets`;
+`workspace` and `joint_limits` may be `null`; no other keys allowed):
 
     name: paper-default
     L: 1.0                      # parallelogram leg length, m
@@ -20,6 +20,11 @@ Schema (all keys required except `thresholds.singular_tolerance`; `workspace` an
       rho1: {lower: -1.45, upper: -0.55, velocity: 0.5, acceleration: 5.0, effort: 2000.0}
       rho2: {...}
       rho3: {...}
+    work_offsets:               # optional: G-code coordinate systems G54 ... G59.3, origin in
+      G54: [0.1, 0.0, 0.0]      # pkm_base (x m, y m, beta rad); missing ones are zero
+
+`load_machine` returns the kinematic Geometry; `load_work_offsets` the work offsets (a part
+program's concern, read by `./pkm run`).
 """
 
 from __future__ import annotations
@@ -39,9 +44,11 @@ from pkm_controller.kinematics import (
     Thresholds,
     Workspace,
 )
+from pkm_controller.part_program import WORK_OFFSET_CODES
 
 _TOP_KEYS = ("name", "L", "L1", "L2", "psi", "center", "workspace", "beta_range", "thresholds",
-             "joint_limits")
+             "joint_limits", "work_offsets")
+_TOP_OPTIONAL = ("work_offsets",)
 _THRESHOLD_KEYS = ("lambda_min", "lambda_max", "leg3_min", "singular_tolerance")
 _THRESHOLD_OPTIONAL = ("singular_tolerance",)
 _WORKSPACE_KEYS = ("side", "angle")
@@ -107,9 +114,24 @@ class _Reader:
         return (self.number(value[0], f"{field}[0]"), self.number(value[1], f"{field}[1]"))
 
 
+def _work_offsets(read: _Reader, raw: object) -> dict[str, tuple[float, float, float]]:
+    if raw is None:
+        return {}
+    table = read.mapping(raw, "work_offsets", WORK_OFFSET_CODES, WORK_OFFSET_CODES)
+    offsets: dict[str, tuple[float, float, float]] = {}
+    for code, value in table.items():
+        field = f"work_offsets.{code}"
+        if not isinstance(value, list) or len(value) != 3:
+            raise read.fail(field, value, "must be a list of three numbers (x m, y m, beta rad)")
+        offsets[code] = (read.number(value[0], f"{field}[0]"), read.number(value[1], f"{field}[1]"),
+                         read.number(value[2], f"{field}[2]"))
+    return offsets
+
+
 def _parse(data: object, source: str) -> Geometry:
     read = _Reader(source)
-    top = read.mapping(data, "", _TOP_KEYS)
+    top = read.mapping(data, "", _TOP_KEYS, _TOP_OPTIONAL)
+    _work_offsets(read, top.get("work_offsets"))  # validated with the rest of the file
     name = top["name"]
     if not isinstance(name, str) or not name.strip():
         raise read.fail("name", name, "must be a non-empty string")
@@ -172,6 +194,21 @@ def load_machine(path: str | os.PathLike[str] | None = None) -> Geometry:
     except OSError as error:
         raise MachineFileError(source, "<file>", source, f"cannot read: {error.strerror}") from None
     return parse_machine(text, source)
+
+
+def load_work_offsets(path: str | os.PathLike[str] | None = None) -> dict[str, tuple[float, float, float]]:
+    """The G-code work offsets of a machine file (None: the default file): coordinate system
+    ("G54" ... "G59.3") -> origin (x m, y m, beta rad) in pkm_base; {} when the file gives none.
+    The whole file is validated (MachineFileError names the file, the field and the value)."""
+    file_path = default_machine_path() if path is None else Path(path)
+    source = str(file_path)
+    try:
+        text = file_path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise MachineFileError(source, "<file>", source, f"cannot read: {error.strerror}") from None
+    parse_machine(text, source)
+    data = yaml.safe_load(text)
+    return _work_offsets(_Reader(source), data.get("work_offsets") if isinstance(data, dict) else None)
 
 
 def parse_machine(text: str, source: str = "<string>") -> Geometry:
@@ -241,4 +278,5 @@ def machine_parameters(geometry: Geometry) -> dict[str, Any]:
             "psi": geometry.psi, "center": [geometry.center[0], geometry.center[1]]}
 
 
-__all__ = ["default_machine_path", "dump_machine", "load_machine", "machine_parameters", "parse_machine"]
+__all__ = ["default_machine_path", "dump_machine", "load_machine", "load_work_offsets", "machine_parameters",
+           "parse_machine"]
