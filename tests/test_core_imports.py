@@ -13,7 +13,8 @@ import sys
 import pytest
 
 CORE_MODULES = ["pkm_controller.kinematics", "pkm_controller.design", "pkm_controller.trajectory",
-                "pkm_controller.safety", "pkm_controller.plant_model", "pkm_controller.part_program"]
+                "pkm_controller.safety", "pkm_controller.plant_model", "pkm_controller.part_program",
+                "pkm_controller.program_check"]
 
 _PROBE = r"""
 import importlib, json, sys

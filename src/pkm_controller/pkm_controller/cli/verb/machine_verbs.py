@@ -6,11 +6,14 @@ Heavy imports (rclpy, the launcher, numpy) happen inside main(), so that `./pkm 
 from __future__ import annotations
 
 import argparse
+import itertools
+import json
 import math
 import re
 import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +21,10 @@ from pkm_controller import errors
 from pkm_controller.cli.verb import Verb
 
 NODE_CHOICES = ("controller", "watchdog", "plant", "recorder")
+DEFAULT_CHORD_TOLERANCE_MM = 0.01
+"""Default of `run --chord-tolerance-mm` (part_program.DEFAULT_CHORD_TOLERANCE, in mm)."""
+_EXIT_USAGE = 2  # cli/main.py's EXIT_USAGE
+_EXIT_INPUT = 4  # cli/main.py's EXIT_INPUT: a dry run of a program that cannot run
 _STATUS_NAMES = {0: "OK", 1: "REFUSED_NON_FINITE", 2: "REFUSED_FRAME", 3: "REFUSED_STALE",
                  4: "REFUSED_OUTSIDE_WORKSPACE", 5: "REFUSED_UNREACHABLE", 6: "REFUSED_JOINT_LIMIT",
                  7: "REFUSED_SINGULARITY", 8: "REFUSED_DISABLED", 9: "HALTED_BY_WATCHDOG", 10: "FAULT"}
@@ -147,20 +154,27 @@ class MoveVerb(Verb):
             client.close()
 
 
-def _blended_runs(steps: list[Any]) -> list[list[Any]]:
-    """Split a program into runs: a dwell alone; else moves up to and including the first one
-    that does not blend into the next (G61), so that each run of G64 moves is one trajectory."""
+MAX_TRAJECTORY_POINTS = 500
+"""Most waypoints streamed as one ToolTrajectory: the controller checks every waypoint of a
+trajectory within one control period when it arrives, so a longer blended run is sent in pieces
+of this many (an exact stop between pieces)."""
+
+
+def _blended_runs(steps: list[Any], max_points: int = MAX_TRAJECTORY_POINTS) -> list[list[Any]]:
+    """Split a program into runs: a dwell or a pause alone; else moves up to and including the
+    first one that does not blend into the next (G61; an arc's inner points always blend), so that
+    each run of G64 moves (or of an arc's segments) is one trajectory of at most max_points."""
     runs: list[list[Any]] = []
     current: list[Any] = []
     for step in steps:
-        if step.kind == "dwell":
+        if step.kind in ("dwell", "pause"):
             if current:
                 runs.append(current)
                 current = []
             runs.append([step])
             continue
         current.append(step)
-        if not step.blend:
+        if not step.blend or len(current) >= max_points:
             runs.append(current)
             current = []
     if current:
@@ -168,24 +182,46 @@ def _blended_runs(steps: list[Any]) -> list[list[Any]]:
     return runs
 
 
-def run_program(client: Any, steps: list[Any], timeout_s: float, verbose: bool = True) -> tuple[int, str]:
-    """Stream a part program: a dwell waits; a move under G61 is one setpoint that must arrive
-    before the next; a run of moves under G64 goes as one ToolTrajectory (its corners blended by
-    the controller) that must arrive. Returns (exit code, verdict)."""
+def _run_label(run: list[Any]) -> str:
+    first, last = run[0], run[-1]
+    if first.line == last.line:
+        label = f"line {first.line} ({first.text.strip()})"
+        return label + (f" ({len(run)} arc segments)" if len(run) > 1 else "")
+    moves = 1 + sum(1 for a, b in itertools.pairwise(run) if a.line != b.line)
+    segments = f", {len(run)} points" if len(run) != moves else ""
+    return f"lines {first.line}-{last.line} (blended, {moves} moves{segments})"
+
+
+def _no_pause(step: Any) -> None:
+    print(f"line {step.line} ({step.text.strip()}): program pause: not waiting", flush=True)
+
+
+def run_program(client: Any, steps: list[Any], timeout_s: float, verbose: bool = True,
+                pause: Callable[[Any], None] = _no_pause) -> tuple[int, str]:
+    """Stream a part program: a dwell waits; a pause (M0/M1) calls pause(step) (which waits for
+    the user, or says why not); a move under G61 is one setpoint that must arrive before the
+    next; a run of moves under G64, or an arc's segments, goes as one ToolTrajectory (its corners
+    blended by the controller) that must arrive. The timeout does not count the time paused.
+    Returns (exit code, verdict)."""
     t0 = time.monotonic()
+    paused_s = 0.0
     runs = _blended_runs(steps)
     done = 0
     for run in runs:
         first, last = run[0], run[-1]
         done += len(run)
-        label = (f"line {first.line} ({first.text.strip()})" if len(run) == 1
-                 else f"lines {first.line}-{last.line} (blended, {len(run)} moves)")
+        label = _run_label(run)
         if first.kind == "dwell":
             if verbose:
                 print(f"[{done}/{len(steps)}] {label}: dwell {first.dwell_s:g} s", flush=True)
             time.sleep(first.dwell_s)
             continue
-        remaining = timeout_s - (time.monotonic() - t0)
+        if first.kind == "pause":
+            t_pause = time.monotonic()
+            pause(first)
+            paused_s += time.monotonic() - t_pause
+            continue
+        remaining = timeout_s - (time.monotonic() - t0 - paused_s)
         if remaining <= 0:
             raise errors.CommandTimeout(f"program timeout of {timeout_s:g} s reached at {label}")
         # A rapid asks for more than any feed: the controller clamps it to its maximum.
@@ -217,27 +253,127 @@ def _start_pose(client: Any) -> tuple[float, float, float]:
     return (float(state.reference_tool[0]), float(state.reference_tool[1]), float(state.reference_tool[2]))
 
 
+def controller_limits() -> tuple[Any, Any]:
+    """(trajectory.LimiterConfig, safety.WatchdogConfig) of the controller's parameter file
+    (config/controller.yaml; the defaults for what it does not give): the limits a dry run
+    estimates with and the thresholds the controller checks setpoints against."""
+    import yaml
+
+    from pkm_controller.machine import default_machine_path
+    from pkm_controller.safety import WatchdogConfig
+    from pkm_controller.trajectory import LimiterConfig
+
+    path = default_machine_path().parent / "controller.yaml"
+    params: dict[str, Any] = {}
+    if path.is_file():
+        try:
+            data = yaml.safe_load(path.read_text(encoding="utf-8"))
+            params = dict(data["pkm_controller"]["ros__parameters"])
+        except (OSError, yaml.YAMLError, KeyError, TypeError) as error:
+            raise errors.ConfigError(f"{path}: cannot read the controller parameters: {error}") from None
+    limiter_keys = ("max_feed", "default_feed", "max_accel", "max_beta_rate", "max_beta_accel",
+                    "blend_tolerance")
+    watchdog_keys = ("decelerate_threshold", "halt_threshold", "leaving_multiplier")
+    try:
+        limiter = LimiterConfig(**{k: float(params[k]) for k in limiter_keys if k in params})
+        watchdog = WatchdogConfig(**{k: float(params[k]) for k in watchdog_keys if k in params})
+    except (TypeError, ValueError) as error:
+        raise errors.ConfigError(f"{path}: {error}") from None
+    return limiter, watchdog
+
+
+def _pause_for_user(no_pause: bool) -> Callable[[Any], None]:
+    """M0/M1 in `./pkm run`: wait for Enter on a terminal; else say why not and go on."""
+    def pause(step: Any) -> None:
+        where = f"line {step.line} ({step.text.strip()})"
+        if no_pause or not sys.stdin.isatty():
+            why = "--no-pause" if no_pause else "standard input is not a terminal"
+            print(f"{where}: program pause: not waiting ({why})", flush=True)
+            return
+        try:
+            input(f"{where}: program paused; press Enter to continue ")
+        except EOFError:
+            print(f"{where}: program pause: end of input, going on", flush=True)
+    return pause
+
+
 class RunVerb(Verb):
     name = "run"
-    help = "stream a part program (CSV of waypoints or G-code G0/G1/G4) to the machine"
+    help = "stream a part program (CSV of waypoints or LinuxCNC G-code) to the machine, or check it"
+    description = ("Stream a part program to the machine: every point of the expanded path is checked "
+                   "(useful workspace, beta range, margins) before motion starts. With --dry-run, "
+                   "parse, expand and check it without a machine and report lines, moves, path "
+                   "length, bounding box, estimated duration, words without effect and the first "
+                   "error (exit 0: it can run, 4: it cannot).")
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("file", help="part program: .csv, .ngc, .gcode, .nc, .tap")
-        parser.add_argument("--timeout", type=float, default=300.0, help="seconds for the whole program")
+        parser.add_argument("--timeout", type=float, default=300.0,
+                            help="seconds for the whole program (pauses not counted)")
+        parser.add_argument("--dry-run", action="store_true",
+                            help="parse, expand and check the program without a machine (no ROS)")
+        parser.add_argument("--json", action="store_true", help="with --dry-run: one JSON object")
+        parser.add_argument("--ignore-z", action="store_true",
+                            help="accept Z words (2D contour programs): Z-only moves are skipped")
+        parser.add_argument("--chord-tolerance-mm", type=float, default=DEFAULT_CHORD_TOLERANCE_MM,
+                            help="largest distance between an arc and its segments, mm")
+        parser.add_argument("--machine", default="",
+                            help="machine file the controller runs (default config/machine.yaml): "
+                                 "workspace, beta range, thresholds, work offsets")
+        parser.add_argument("--start", nargs=3, type=float, metavar=("X", "Y", "BETA"),
+                            help="with --dry-run: start pose, m m rad (default: the centre of the "
+                                 "useful workspace, beta 0, where the simulated machine starts)")
+        parser.add_argument("--no-pause", action="store_true", help="do not wait for the user at M0/M1")
+        parser.add_argument("--no-block-delete", action="store_true",
+                            help="run lines that start with '/' (block delete off)")
 
     def main(self, args: argparse.Namespace) -> int:
-        from pkm_controller.part_program import load_part_program
+        from pkm_controller import program_check
+        from pkm_controller.machine import load_machine, load_work_offsets
+        from pkm_controller.part_program import GcodeOptions, read_part_program
 
+        if args.json and not args.dry_run:
+            print("pkm run: error: --json needs --dry-run", file=sys.stderr)
+            return _EXIT_USAGE
         if not Path(args.file).is_file():
             raise errors.InputError(f"{args.file}: no such file")
+        machine_file = args.machine or None
+        geometry = load_machine(machine_file)
+        options = GcodeOptions(ignore_z=args.ignore_z, chord_tolerance=args.chord_tolerance_mm * 1e-3,
+                               block_delete=not args.no_block_delete,
+                               work_offsets=load_work_offsets(machine_file))
+        limiter, watchdog = controller_limits()
+        if args.dry_run:
+            ws = geometry.workspace
+            start = (tuple(args.start) if args.start is not None
+                     else (ws.center[0], ws.center[1], 0.0) if ws is not None else (0.0, 0.0, 0.0))
+            program = read_part_program(args.file, start, options)
+            report = program_check.dry_run(program, geometry, watchdog, limiter, start)
+            print(json.dumps(report.as_json()) if args.json else program_check.format_report(report))
+            return 0 if report.ok else _EXIT_INPUT
         # Parse once before touching ROS, so that a bad line is reported at once (naming it);
         # the second parse below starts from the machine's actual pose.
-        load_part_program(args.file)
+        first = read_part_program(args.file, (0.0, 0.0, 0.0), options)
+        if first.error is not None:
+            raise first.error
         client = _client("pkm_run", streams=("state",))
         try:
             _wait_machine(client, 10.0)
-            steps = load_part_program(args.file, _start_pose(client))
-            code, verdict = run_program(client, steps, args.timeout)
+            program = read_part_program(args.file, _start_pose(client), options)
+            if program.error is not None:
+                raise program.error
+            steps = list(program.steps)
+            refusal = program_check.check_path(steps, geometry, watchdog)
+            if refusal is not None:
+                print(f"line {refusal.step.line} ({refusal.step.text.strip()}): refused before motion: "
+                      f"{refusal.message}")
+                return 1
+            for word in program.ignored:
+                print(f"accepted without effect: {word.word}: {word.reason} "
+                      f"(first on line {word.first_line}, {word.count}x)")
+            for note in program.notes:
+                print(f"note: {note}")
+            code, verdict = run_program(client, steps, args.timeout, pause=_pause_for_user(args.no_pause))
             print(verdict)
             return code
         finally:

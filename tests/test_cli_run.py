@@ -1,0 +1,222 @@
+"""`./pkm run`: the dry run (no machine, no ROS), its exit codes and JSON, and the streaming
+logic without ROS (pauses, arcs, pieces), with a stand-in for the machine client (issue 11)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from pkm_controller.cli.main import EXIT_INPUT, EXIT_OK, EXIT_USAGE, main
+from pkm_controller.cli.verb import machine_verbs
+from pkm_controller.part_program import parse_gcode
+
+REPO = Path(__file__).resolve().parents[1]
+DEMO = REPO / "src" / "pkm_controller" / "config" / "demo_part.ngc"
+JSON_KEYS = {"lines", "moves", "length_m", "bbox", "duration_s", "ignored", "error"}
+
+CAM = """%
+(contour, as a CAM post writes it)
+G90 G94 G17 G91.1
+G21
+G54
+T1 M6
+S10000 M3
+G0 X-20 Y-20 Z5
+G1 Z-1 F300
+G1 X-20 Y20 F1200
+G2 X20 Y20 I20 J0
+G1 X20 Y-20
+g3 x-20 y-20 r20
+G0 Z5
+M5
+M30
+%
+"""
+
+
+def _write(tmp_path: Path, text: str, name: str = "p.ngc") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def _dry_json(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, dict[str, Any]]:
+    code = main(["run", *argv, "--dry-run", "--json"])
+    return code, json.loads(capsys.readouterr().out)
+
+
+def test_dry_run_of_a_cam_program_with_ignore_z(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    path = _write(tmp_path, CAM)
+    code, out = _dry_json(capsys, str(path), "--ignore-z")
+    assert code == EXIT_OK and set(out) == JSON_KEYS and out["error"] is None
+    assert out["lines"] == CAM.count("\n")
+    assert out["moves"] == 5  # G0 X-20 Y-20, G1, G2, G1, G3; the Z-only moves are skipped
+    words = {w["word"]: w for w in out["ignored"]}
+    assert words["Z"]["count"] == 2 and words["Z"]["first_line"] == 9
+    assert {"T", "M6", "S", "M3", "M5", "Z beside X/Y/B"} <= set(words)
+    # The rapid from the centre, 40 mm up, a half circle of radius 20 mm, 40 mm down, half circle.
+    expected = math.hypot(0.02, 0.02) + 0.04 + math.pi * 0.02 + 0.04 + math.pi * 0.02
+    assert out["length_m"] == pytest.approx(expected, rel=1e-3)
+    assert out["bbox"]["min"][0] == pytest.approx(-0.02)
+    assert out["bbox"]["max"][1] == pytest.approx(0.04, abs=1e-5)
+
+
+def test_dry_run_without_ignore_z_names_the_z_line_and_exits_4(capsys: pytest.CaptureFixture[str],
+                                                               tmp_path: Path) -> None:
+    code, out = _dry_json(capsys, str(_write(tmp_path, CAM)))
+    assert code == EXIT_INPUT
+    assert out["error"]["line"] == 8 and "Z5" in out["error"]["message"]
+    assert out["moves"] == 0 and out["lines"] == CAM.count("\n")
+
+
+def test_dry_run_of_a_point_outside_the_workspace_exits_4(capsys: pytest.CaptureFixture[str],
+                                                          tmp_path: Path) -> None:
+    code, out = _dry_json(capsys, str(_write(tmp_path, "G21 G90\nG0 X100\nG0 X900 Y900\nM2\n")))
+    assert code == EXIT_INPUT and out["error"]["line"] == 3
+    assert "REFUSED_OUTSIDE_WORKSPACE" in out["error"]["message"]
+
+
+def test_dry_run_text_report(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    code = main(["run", str(_write(tmp_path, CAM)), "--dry-run", "--ignore-z"])
+    text = capsys.readouterr().out
+    assert code == EXIT_OK
+    for expected in ("lines: 17; moves: 5", "path length:", "bounding box (x m, y m, beta rad)",
+                     "estimated duration:", "accepted without effect on this machine:", "M6: tool change",
+                     "check: ok"):
+        assert expected in text, expected
+
+
+def test_dry_run_of_the_demo_and_of_a_csv_program(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    code, out = _dry_json(capsys, str(DEMO))
+    assert code == EXIT_OK and out["error"] is None and out["moves"] == 9 and out["ignored"] == []
+    csv = _write(tmp_path, "x,y,beta,feed,dwell\n0.1,0,0,0.05,1\n0,0.1,0.2,,\n", "p.csv")
+    code, out = _dry_json(capsys, str(csv))
+    assert code == EXIT_OK and out["moves"] == 2 and out["lines"] == 3
+    assert out["duration_s"] == pytest.approx((0.1 / 0.05 + 0.05) + 1.0 + (
+        math.sqrt(0.1**2 + 0.1**2 + (0.2 * 0.2) ** 2) / 0.05 + 0.05))
+
+
+def test_dry_run_start_pose_and_chord_tolerance(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    path = _write(tmp_path, "G21 G91 G1 X10 F600\nG2 I10\n")
+    _, out = _dry_json(capsys, str(path), "--start", "0.1", "0.05", "0.2")
+    assert out["bbox"]["min"] == pytest.approx([0.1, 0.05 - 0.01, 0.2], abs=1e-5)
+    _, fine = _dry_json(capsys, str(path), "--chord-tolerance-mm", "0.0001")
+    assert fine["length_m"] > out["length_m"]  # finer chords: closer to the full circle
+
+
+def test_dry_run_exit_codes_for_bad_arguments(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    assert main(["run", str(tmp_path / "missing.ngc"), "--dry-run"]) == EXIT_INPUT
+    assert main(["run", str(_write(tmp_path, "x", "p.txt")), "--dry-run"]) == EXIT_INPUT
+    assert main(["run", str(DEMO), "--json"]) == EXIT_USAGE
+    assert main(["run", str(DEMO), "--dry-run", "--chord-tolerance-mm", "0"]) == EXIT_INPUT
+    capsys.readouterr()
+
+
+def test_dry_run_imports_no_ros(tmp_path: Path) -> None:
+    path = _write(tmp_path, CAM)
+    code = ("import sys\nfrom pkm_controller.cli.main import main\n"
+            f"rc = main(['run', {str(path)!r}, '--dry-run', '--ignore-z'])\n"
+            "ros = sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py', "
+            "'pkm_interfaces'))\n"
+            "print('RC', rc, 'ROS', ros)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert "RC 0 ROS []" in out.stdout, out.stdout + out.stderr
+
+
+def test_dry_run_uses_the_work_offsets_of_the_machine_file(capsys: pytest.CaptureFixture[str],
+                                                           tmp_path: Path) -> None:
+    from pkm_controller.machine import default_machine_path
+
+    machine = tmp_path / "m.yaml"
+    machine.write_text(default_machine_path().read_text() + "work_offsets:\n  G55: [0.1, -0.05, 0.0]\n")
+    path = _write(tmp_path, "G21 G90 G55 G0 X0 Y0\nG54 G0 X0 Y0\n")
+    _, out = _dry_json(capsys, str(path), "--machine", str(machine))
+    assert out["bbox"]["max"][0] == pytest.approx(0.1) and out["bbox"]["min"][1] == pytest.approx(-0.05)
+
+
+# ---- streaming logic without ROS ------------------------------------------------------------------
+
+@dataclass
+class _Result:
+    outcome: str = "arrived"
+    ok: bool = True
+    status: int = 0
+    reason: str = "ok"
+    elapsed_s: float = 0.0
+
+
+@dataclass
+class _FakeClient:
+    """Records what run_program sends; every command arrives."""
+
+    sent: list[tuple[str, int]] = field(default_factory=list)
+
+    def send_setpoint(self, x: float, y: float, beta: float, feed: float = 0.0) -> int:
+        self.sent.append(("setpoint", 1))
+        return len(self.sent)
+
+    def send_trajectory(self, points: list[tuple[float, ...]]) -> int:
+        self.sent.append(("trajectory", len(points)))
+        return len(self.sent)
+
+    def wait_result(self, stamp: int, timeout_s: float) -> _Result:
+        return _Result()
+
+
+def test_run_program_sends_arcs_as_trajectories_and_pauses_for_the_user(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    steps = parse_gcode("G21 G90 F600\nG1 X10\nG2 X20 Y0 I5\nM0\nG64\nG1 X30\nG1 X40\nG61 G1 X50\nM2\n")
+    paused: list[int] = []
+    client = _FakeClient()
+    code, verdict = machine_verbs.run_program(client, steps, 60.0,
+                                              pause=lambda step: paused.append(step.line))
+    out = capsys.readouterr().out
+    arc = sum(1 for s in steps if s.line == 3)
+    assert code == 0 and "program done" in verdict
+    assert client.sent == [("setpoint", 1), ("trajectory", arc), ("trajectory", 3)]
+    assert paused == [4]
+    assert f"line 3 (G2 X20 Y0 I5) ({arc} arc segments): arrived" in out
+    assert "lines 6-8 (blended, 3 moves): arrived" in out
+
+
+def test_long_blended_runs_go_in_pieces() -> None:
+    steps = parse_gcode("G21 G64 F600\n" + "".join(f"G1 X{i % 7}\n" for i in range(1, 1201)))
+    runs = machine_verbs._blended_runs(steps)
+    assert [len(r) for r in runs] == [500, 500, 200]
+    assert [len(r) for r in machine_verbs._blended_runs(steps, max_points=1000)] == [1000, 200]
+
+
+def test_pause_waits_for_enter_on_a_terminal_only(monkeypatch: pytest.MonkeyPatch,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    step = parse_gcode("G0 X1\nM0 (check the part)\n")[-1]
+    machine_verbs._pause_for_user(no_pause=True)(step)
+    assert "not waiting (--no-pause)" in capsys.readouterr().out
+
+    class _Stdin:
+        def __init__(self, tty: bool) -> None:
+            self.tty = tty
+
+        def isatty(self) -> bool:
+            return self.tty
+
+    monkeypatch.setattr(sys, "stdin", _Stdin(False))
+    machine_verbs._pause_for_user(no_pause=False)(step)
+    assert "not waiting (standard input is not a terminal)" in capsys.readouterr().out
+    prompts: list[str] = []
+    monkeypatch.setattr(sys, "stdin", _Stdin(True))
+    monkeypatch.setattr("builtins.input", lambda prompt: prompts.append(prompt) or "")
+    machine_verbs._pause_for_user(no_pause=False)(step)
+    assert prompts == ["line 2 (M0 (check the part)): program paused; press Enter to continue "]
+
+
+def test_controller_limits_come_from_the_controller_parameters() -> None:
+    limiter, watchdog = machine_verbs.controller_limits()
+    assert (limiter.max_feed, limiter.default_feed, limiter.max_accel) == (0.2, 0.05, 1.0)
+    assert limiter.blend_tolerance == 5e-4 and watchdog.halt_threshold == 0.03
