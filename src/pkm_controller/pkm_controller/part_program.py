@@ -226,6 +226,7 @@ class ParsedProgram:
 # gone ("Spaces and tabs are allowed anywhere on a line of code").
 _WORD = re.compile(r"([A-Z])([-+]?(?:\d+\.?\d*|\.\d+))")
 _WORDS = re.compile(r"(?:[A-Z][-+]?(?:\d+\.?\d*|\.\d+))+")
+_LETTER = re.compile(r"([A-Z])")
 _LINE_NUMBER = re.compile(r"\d+(?:\.\d+)?")
 
 # G codes by ten times their number (G61.1 -> 611) -> LinuxCNC modal group.
@@ -292,6 +293,11 @@ _M_NO_EFFECT = {3: f"spindle on: {_NO_SPINDLE}", 4: f"spindle on: {_NO_SPINDLE}"
                 9: f"coolant off: {_NO_COOLANT}"}
 
 _VALUE_LETTERS = frozenset("XYBZFSTPQRIJ")
+_PLAIN_LETTERS = frozenset("NGXYBFIJR")
+"""Letters of the common line that execute reads the short way."""
+_RARE_LETTERS = frozenset("ZPQRIJST")
+"""Value letters that need a check against the G codes of their line (Z, P, Q, R, I, J) or are
+accepted without effect (S, T)."""
 """Letters of words that carry a value (axes, feed, arguments): at most one of each per line."""
 _NO_AXIS = "this machine has no {letter} axis (its axes: X, Y, B)"
 _LETTER_REFUSALS = {
@@ -367,16 +373,17 @@ def _unreadable(compact: str, source: str, number: int) -> PartProgramError:
     return PartProgramError(source, number, problem)
 
 
-def _tokens(content: str, source: str, number: int) -> list[tuple[str, str]]:
-    """(letter, number text) of every word of a comment-free line part (whitespace dropped,
-    upper case)."""
+def _tokens(content: str, source: str, number: int) -> list[str]:
+    """The words of a comment-free line part (whitespace dropped, upper case) as one flat list:
+    letter, number text, letter, number text, ..."""
     written = "".join(content.split())
     compact = written.upper()
     if not compact:
         return []
     if _WORDS.fullmatch(compact) is None:
         raise _unreadable(written, source, number)  # named as written, without the spaces
-    return _WORD.findall(compact)
+    # Once the line is known to be words, splitting at the letters is the cheapest way to them.
+    return _LETTER.split(compact)[1:]
 
 
 class _Interpreter:
@@ -442,18 +449,46 @@ class _Interpreter:
 
     # ---- one line ------------------------------------------------------------------------
 
-    def execute(self, number: int, text: str, words: list[tuple[str, str]]) -> bool:
-        """Run the words of one line; True when the program ends here (M2/M30)."""
+    def execute(self, number: int, text: str, words: list[str]) -> bool:
+        """Run the words of one line (letter, number text, letter, ...); True when the program
+        ends here (M2/M30)."""
+        # The lines most CAM programs are made of, "[N..] [G0|G1] X.. Y.. [B..] [F..]" and
+        # "[N..] [G2|G3] X.. Y.. [B..] I.. J.. | R.. [F..]", take a short way with the same rules;
+        # every other line (and every error) the general one.
+        pairs = iter(words)
+        vals = dict(zip(pairs, pairs, strict=False))
+        if 2 * len(vals) == len(words) and vals.keys() <= _PLAIN_LETTERS:
+            g_text = vals.pop("G", None)
+            code = self.motion if g_text is None else _G_BY_TEXT.get(g_text)
+            arc_words = "I" in vals or "J" in vals or "R" in vals
+            if (code == 20 or code == 30 or ((code == 0 or code == 10) and not arc_words)) and (
+                    "N" not in vals or (words[0] == "N" and vals["N"][0].isdigit()
+                                        and vals["N"][-1].isdigit())):
+                line_f = self._set_feed(number, vals) if "F" in vals else None
+                if g_text is not None:
+                    self.motion = code
+                if "X" in vals or "Y" in vals or "B" in vals:
+                    if code == 0 or code == 10:
+                        self._linear(number, text, code, vals, line_f)
+                    else:
+                        self._arc(number, text, code, vals, line_f)
+                elif arc_words:
+                    self._arc(number, text, code, vals, line_f)  # a full circle
+                return False
+        return self._general(number, text, words)
+
+    def _general(self, number: int, text: str, words: list[str]) -> bool:
         g: dict[int, tuple[int, str]] = {}  # modal group -> (code10, word)
         m: dict[int, tuple[int, str]] = {}  # modal group -> (code, word)
         coolant: list[int] = []
-        vals: dict[str, tuple[float, str]] = {}  # letter -> (value, word)
+        vals: dict[str, str] = {}  # letter -> number text (the word is letter + text)
         first = True
-        for letter, num in words:
+        for letter, num in zip(words[::2], words[1::2], strict=True):
             if letter in _VALUE_LETTERS:
                 if letter in vals:
-                    raise self.fail(number, f"'{vals[letter][1]}' and '{letter}{num}': {letter} given twice")
-                vals[letter] = (float(num), letter + num)
+                    raise self.fail(number, f"'{letter}{vals[letter]}' and '{letter}{num}': {letter} given "
+                                            "twice")
+                vals[letter] = num
             elif letter == "G":
                 code10 = self._g_code(num, number)
                 group = _G_GROUPS[code10]
@@ -495,7 +530,7 @@ class _Interpreter:
         return self._run(number, text, g, m, coolant, vals)
 
     def _run(self, number: int, text: str, g: dict[int, tuple[int, str]], m: dict[int, tuple[int, str]],
-             coolant: list[int], vals: dict[str, tuple[float, str]]) -> bool:
+             coolant: list[int], vals: dict[str, str]) -> bool:
         # Which motion this line performs: a group-1 G code on the line, else the modal one if
         # the line has axis words ("executed again on the next line if one or more axis words is
         # available on the line"). G80 cancels the motion mode.
@@ -509,26 +544,28 @@ class _Interpreter:
         dwell = g.get(0) if g else None
         path = g.get(13) if g else None
 
-        # Words that need a G code to use them, on this line.
-        if "Z" in vals and not self.options.ignore_z:
-            what = "an arc with Z is a helix: " if arc else ""
-            raise self.fail(number, f"'{vals['Z'][1]}': {what}this machine has no Z axis (for a 2D "
-                                    "contour program, --ignore-z skips Z-only moves)")
-        if "P" in vals:
-            users = [name for name, used in (("G4", dwell is not None), ("G64", path is not None
-                                                                          and path[0] == 640),
-                                             ("G2/G3", arc)) if used]
-            if not users:
-                raise self.fail(number, f"'{vals['P'][1]}': P word with no G4, G64, G2 or G3 to use it")
-            if len(users) > 1:
-                raise self.fail(number, f"'{vals['P'][1]}': P word used by both {' and '.join(users)}")
-        if "Q" in vals and (path is None or path[0] != 640):
-            raise self.fail(number, f"'{vals['Q'][1]}': Q word with no G64 to use it")
-        if not arc:
-            for letter in ("I", "J", "R"):
-                if letter in vals:
-                    raise self.fail(number, f"'{vals[letter][1]}': {letter} word with no G2 or G3 to "
-                                            "use it")
+        # Words that need a G code to use them, on this line (none on most lines).
+        rare = not _RARE_LETTERS.isdisjoint(vals)
+        if rare:
+            if "Z" in vals and not self.options.ignore_z:
+                what = "an arc with Z is a helix: " if arc else ""
+                raise self.fail(number, f"'Z{vals['Z']}': {what}this machine has no Z axis (for a 2D "
+                                        "contour program, --ignore-z skips Z-only moves)")
+            if "P" in vals:
+                users = [name for name, used in (("G4", dwell is not None), ("G64", path is not None
+                                                                              and path[0] == 640),
+                                                 ("G2/G3", arc)) if used]
+                if not users:
+                    raise self.fail(number, f"'P{vals['P']}': P word with no G4, G64, G2 or G3 to use it")
+                if len(users) > 1:
+                    raise self.fail(number, f"'P{vals['P']}': P word used by both {' and '.join(users)}")
+            if "Q" in vals and (path is None or path[0] != 640):
+                raise self.fail(number, f"'Q{vals['Q']}': Q word with no G64 to use it")
+            if not arc:
+                for letter in ("I", "J", "R"):
+                    if letter in vals:
+                        raise self.fail(number, f"'{letter}{vals[letter]}': {letter} word with no G2 or "
+                                                "G3 to use it")
 
         # Feed rate mode, then F (LinuxCNC's order of execution).
         feed_mode = g.get(5) if g else None
@@ -537,20 +574,12 @@ class _Interpreter:
             if self.inverse_time and not inverse:
                 self.feed_number = None  # "a new feed rate" must follow a switch to G94
             self.inverse_time = inverse
-        line_f: float | None = None
-        if "F" in vals:
-            f_value, f_word = vals["F"]
-            if f_value < 0.0:
-                raise self.fail(number, f"'{f_word}': negative feed rate")
-            if self.inverse_time:
-                line_f = f_value  # applies to this line's move only
-            else:
-                self.feed_number = f_value
-        if "S" in vals or "T" in vals:
+        line_f = self._set_feed(number, vals) if "F" in vals else None
+        if rare and ("S" in vals or "T" in vals):
             for letter, reason in (("S", "spindle speed: this machine has no spindle"),
                                    ("T", "tool select: this machine has one tool")):
                 if letter in vals:
-                    value, word = vals[letter]
+                    value, word = float(vals[letter]), letter + vals[letter]
                     if value < 0.0:
                         raise self.fail(number, f"'{word}': negative {letter} number")
                     self.ignore(letter, reason, number)
@@ -567,7 +596,7 @@ class _Interpreter:
             if dwell is not None:
                 if "P" not in vals:
                     raise self.fail(number, f"'{dwell[1]}': G4 dwell without P<seconds>")
-                seconds = vals["P"][0]
+                seconds = float(vals["P"])
                 if seconds < 0.0:
                     raise self.fail(number, f"'{dwell[1]}': dwell P{seconds:g} s is negative")
                 self.steps.append(ProgramStep("dwell", self.x, self.y, self.beta, 0.0, seconds, number,
@@ -619,7 +648,18 @@ class _Interpreter:
                 return True
         return False
 
-    def _path_mode(self, number: int, code10: int, vals: dict[str, tuple[float, str]]) -> None:
+    def _set_feed(self, number: int, vals: dict[str, str]) -> float | None:
+        """The F word of a line: the feed number in force under G94; under G93 the F of this
+        line's move only (returned)."""
+        value = float(vals["F"])
+        if value < 0.0:
+            raise self.fail(number, f"'F{vals['F']}': negative feed rate")
+        if self.inverse_time:
+            return value
+        self.feed_number = value
+        return None
+
+    def _path_mode(self, number: int, code10: int, vals: dict[str, str]) -> None:
         """G61 (exact path), G61.1 (exact stop): an exact stop at the end of each move here.
         G64 [P tolerance] [Q naive-CAM tolerance]: blend into the next move."""
         if code10 != 640:
@@ -629,7 +669,7 @@ class _Interpreter:
         self.blend = True
         self.blend_tolerance = None
         if "P" in vals:
-            tolerance, p_word = vals["P"]
+            tolerance, p_word = float(vals["P"]), "P" + vals["P"]
             if tolerance <= 0.0:
                 raise self.fail(number, f"'{p_word}': G64 P tolerance must be > 0 (omit P for the "
                                         "controller's own tolerance)")
@@ -638,30 +678,30 @@ class _Interpreter:
                         "parameter: a ToolTrajectory carries no tolerance (the parsed program keeps "
                         "it)", number)
         if "Q" in vals:
-            if vals["Q"][0] < 0.0:
-                raise self.fail(number, f"'{vals['Q'][1]}': negative Q tolerance")
+            if float(vals["Q"]) < 0.0:
+                raise self.fail(number, f"'Q{vals['Q']}': negative Q tolerance")
             self.ignore("G64 Q", "naive-CAM tolerance: collinear moves are not merged here", number)
 
     # ---- motion --------------------------------------------------------------------------
 
-    def _target(self, vals: dict[str, tuple[float, str]]) -> Pose:
+    def _target(self, vals: dict[str, str]) -> Pose:
         unit = self.unit
         x, y, beta = self.x, self.y, self.beta
         if self.incremental:
             if "X" in vals:
-                x += vals["X"][0] * unit
+                x += float(vals["X"]) * unit
             if "Y" in vals:
-                y += vals["Y"][0] * unit
+                y += float(vals["Y"]) * unit
             if "B" in vals:
-                beta += math.radians(vals["B"][0])
+                beta += math.radians(float(vals["B"]))
         else:
             ox, oy, ob = self.offset
             if "X" in vals:
-                x = vals["X"][0] * unit + ox
+                x = float(vals["X"]) * unit + ox
             if "Y" in vals:
-                y = vals["Y"][0] * unit + oy
+                y = float(vals["Y"]) * unit + oy
             if "B" in vals:
-                beta = math.radians(vals["B"][0]) + ob
+                beta = math.radians(float(vals["B"])) + ob
         return x, y, beta
 
     def _feed(self, number: int, word: str, line_f: float | None, xy_length: float) -> float:
@@ -684,7 +724,7 @@ class _Interpreter:
                                     "be > 0")
         return self.feed_number * self.unit / 60.0
 
-    def _linear(self, number: int, text: str, motion: int, vals: dict[str, tuple[float, str]],
+    def _linear(self, number: int, text: str, motion: int, vals: dict[str, str],
                 line_f: float | None) -> None:
         if not ("X" in vals or "Y" in vals or "B" in vals):
             if "Z" in vals:  # (ignore_z) a Z-only move: skipped
@@ -702,7 +742,7 @@ class _Interpreter:
         self.steps.append(step)
         self.x, self.y, self.beta = x, y, beta
 
-    def _arc(self, number: int, text: str, motion: int, vals: dict[str, tuple[float, str]],
+    def _arc(self, number: int, text: str, motion: int, vals: dict[str, str],
              line_f: float | None) -> None:
         name = "G2" if motion == 20 else "G3"
         clockwise = motion == 20
@@ -715,7 +755,7 @@ class _Interpreter:
         big, small = _ARC_TOLERANCES[unit]
         turns = 1
         if "P" in vals:
-            p_value, p_word = vals["P"]
+            p_value, p_word = float(vals["P"]), "P" + vals["P"]
             turns = round(p_value)
             if abs(p_value - turns) > 1e-4 or turns < 1:
                 raise self.fail(number, f"'{p_word}': the number of turns P must be an integer >= 1")
@@ -723,7 +763,7 @@ class _Interpreter:
         if has_ij and "R" in vals:
             raise self.fail(number, f"{name} with both I/J and R: give the centre or the radius")
         if "R" in vals:
-            radius, r_word = vals["R"]
+            radius, r_word = float(vals["R"]), "R" + vals["R"]
             radius *= unit
             if not has_xy:
                 raise self.fail(number, f"{name} {r_word}: an R-format arc needs X or Y (a full circle "
@@ -752,15 +792,15 @@ class _Interpreter:
             if not has_ij:
                 raise self.fail(number, f"{name} with no centre (I, J) or radius (R)")
             if self.arc_incremental:
-                cx = sx + vals.get("I", (0.0, ""))[0] * unit
-                cy = sy + vals.get("J", (0.0, ""))[0] * unit
+                cx = sx + float(vals.get("I", "0")) * unit
+                cy = sy + float(vals.get("J", "0")) * unit
             else:
                 # "When G90.1 is in effect I and J both must be specified with G2/3".
                 if not ("I" in vals and "J" in vals):
                     raise self.fail(number, f"{name} under G90.1 (absolute arc centre) needs both I "
                                             "and J")
-                cx = vals["I"][0] * unit + self.offset[0]
-                cy = vals["J"][0] * unit + self.offset[1]
+                cx = float(vals["I"]) * unit + self.offset[0]
+                cy = float(vals["J"]) * unit + self.offset[1]
             full = not has_xy or math.hypot(ex - sx, ey - sy) <= _SAME_POINT
             if full:
                 ex, ey = sx, sy
@@ -795,15 +835,16 @@ class _Interpreter:
         if count > _MAX_ARC_SEGMENTS:
             raise self.fail(number, f"{name}: {count} segments at a chord tolerance of {tol:g} m "
                                     f"(more than {_MAX_ARC_SEGMENTS}): raise the tolerance")
-        b0 = self.beta
-        append = self.steps.append
+        # Point k of count is at the fraction k / count of the sweep, of the radius change (a spiral
+        # when r1 != r2, ending exactly on the end point) and of the B motion.
+        b0, db, dr, tolerance = self.beta, (eb - self.beta) / count, (r2 - r1) / count, self.blend_tolerance
+        da = sweep / count
+        cos, sin, append, step = math.cos, math.sin, self.steps.append, ProgramStep
         for k in range(1, count):
-            t = k / count
-            angle = a0 + sweep * t
-            r = r1 + (r2 - r1) * t
-            append(ProgramStep("move", cx + r * math.cos(angle), cy + r * math.sin(angle),
-                               b0 + (eb - b0) * t, feed, 0.0, number, text, True, self.blend_tolerance))
-        append(ProgramStep("move", ex, ey, eb, feed, 0.0, number, text, self.blend, self.blend_tolerance))
+            r, angle = r1 + dr * k, a0 + da * k
+            append(step("move", cx + r * cos(angle), cy + r * sin(angle), b0 + db * k, feed, 0.0, number,
+                        text, True, tolerance))
+        append(step("move", ex, ey, eb, feed, 0.0, number, text, self.blend, tolerance))
         self.x, self.y, self.beta = ex, ey, eb
 
     def result(self, lines: int, error: PartProgramError | None) -> ParsedProgram:
@@ -846,14 +887,14 @@ def interpret_gcode(text: str, source: str = "<gcode>", start_pose: Pose = (0.0,
                     continue
                 stripped = stripped[1:]
             if "(" in stripped or ")" in stripped:
-                words: list[tuple[str, str]] = []
+                words: list[str] = []
                 for chunk in _comment_free_chunks(stripped, source, number):
                     words.extend(_tokens(chunk, source, number))
             else:
                 words = _tokens(stripped.split(";", 1)[0] if ";" in stripped else stripped, source, number)
             if not words:
                 continue
-            if words[0][0] == "O" or (words[0][0] == "N" and len(words) > 1 and words[1][0] == "O"):
+            if words[0] == "O" or (words[0] == "N" and len(words) > 2 and words[2] == "O"):
                 raise interpreter.fail(number, "O-words (subroutines and flow control) are not "
                                                "supported")
             if interpreter.execute(number, raw.rstrip("\n"), words):
