@@ -7,11 +7,16 @@ Each node runs in its own process by default (`python -m pkm_controller.nodes.<x
 memory or one process. `single_process` runs controller, watchdog and plant in one process with
 one executor (the recorder keeps its own process, so that it can finalise its bag last).
 
+The diagnostic aggregator (pkm_diagnostic_aggregator: /diagnostics -> /diagnostics_agg) is a
+process of its own too; it reads config/aggregator.yaml itself (diagnostic_aggregator's format,
+keyed `analyzers:`), so that file is not passed as its --params-file.
+
 Readiness: a node is up when its first /diagnostics status ("<node>: ...") is seen (every pkm
 node publishes diagnostics within ~1 s of construction); the recorder is up when it prints
 `recording to <path>`. Stopping: controller first (the plant then brings the axes to a controlled
-stop), recorder last; each child by its PID with SIGINT, then SIGTERM, then SIGKILL after
-timeouts. Children also get SIGTERM from the kernel if the launcher itself dies (PR_SET_PDEATHSIG).
+stop), then the other machine nodes and the aggregator, recorder last; each child by its PID
+with SIGINT, then SIGTERM, then SIGKILL after timeouts. Children also get SIGTERM from the kernel
+if the launcher itself dies (PR_SET_PDEATHSIG).
 """
 
 from __future__ import annotations
@@ -33,12 +38,13 @@ from pkm_controller import errors, topics
 PACKAGE_DIR = Path(__file__).resolve().parent
 CONFIG_DIR = PACKAGE_DIR.parent / "config"
 
-NODES = ("controller", "watchdog", "plant", "recorder")
+NODES = ("controller", "watchdog", "plant", "aggregator", "recorder")
 NODE_NAMES = {"controller": topics.CONTROLLER_NODE, "watchdog": topics.WATCHDOG_NODE,
-              "plant": topics.PLANT_NODE, "recorder": topics.RECORDER_NODE}
+              "plant": topics.PLANT_NODE, "aggregator": topics.AGGREGATOR_NODE,
+              "recorder": topics.RECORDER_NODE}
 NODE_MODULES = {name: f"pkm_controller.nodes.{name}_node" for name in NODES}
 # Stop order: commands first (the plant stops the axes on its own), the recorder last.
-STOP_ORDER = ("controller", "watchdog", "plant", "recorder", "machine")
+STOP_ORDER = ("controller", "watchdog", "plant", "machine", "aggregator", "recorder")
 
 
 @dataclass
@@ -53,6 +59,10 @@ class LaunchOptions:
     bag_path: str = ""
     params: dict[str, list[str]] = field(default_factory=dict)
     quiet: bool = False
+    rate_hz: float | None = None
+    """Control rate of the whole machine (Hz); None = the nodes' parameter files (500 Hz)."""
+    realtime_priority: int | None = None
+    """SCHED_FIFO priority of the machine nodes' loop threads (0 = off); None = the nodes' default."""
 
     def selected(self) -> list[str]:
         chosen = list(self.only) if self.only else list(NODES)
@@ -90,17 +100,34 @@ def ros_args(node: str, options: LaunchOptions) -> list[str]:
     """--ros-args of one node: its name, its YAML file and the overrides."""
     args = ["--ros-args", "-r", f"__node:={NODE_NAMES[node]}"]
     params_file = CONFIG_DIR / f"{node}.yaml"
-    if params_file.exists():
+    if params_file.exists() and node != "aggregator":  # the aggregator reads its YAML itself
         args += ["--params-file", str(params_file)]
-    if node != "recorder" and options.machine_file:
+    if node not in ("recorder", "aggregator") and options.machine_file:
         args += ["-p", f"machine_file:={Path(options.machine_file).resolve()}"]
     if node == "recorder":
         args += ["-p", f"run_name:={options.run_name}"]
         if options.bag_path:
             args += ["-p", f"output_path:={Path(options.bag_path).resolve()}"]
+    args += [a for override in rate_overrides(node, options.rate_hz) for a in ("-p", override)]
+    if options.realtime_priority is not None and node in ("controller", "watchdog", "plant"):
+        args += ["-p", f"realtime_priority:={int(options.realtime_priority)}"]
     for override in options.params.get(node, []):
         args += ["-p", override]
     return args
+
+
+def rate_overrides(node: str, rate_hz: float | None) -> list[str]:
+    """The parameters that set one machine-wide rate (Hz) on a node: the controller's control
+    rate, the watchdog's loop, the plant's loop (its model steps at least at 1 kHz)."""
+    if rate_hz is None:
+        return []
+    if node == "controller":
+        return [f"control_rate_hz:={float(rate_hz)}"]
+    if node == "watchdog":
+        return [f"loop_rate_hz:={float(rate_hz)}"]
+    if node == "plant":
+        return [f"publish_rate_hz:={float(rate_hz)}", f"plant_rate_hz:={max(1000.0, float(rate_hz))}"]
+    return []
 
 
 class Launcher:
@@ -148,6 +175,9 @@ class Launcher:
             for node in machine_nodes:
                 self._spawn(node, [python, "-m", NODE_MODULES[node], *ros_args(node, self.options)],
                             (NODE_NAMES[node],))
+        if "aggregator" in selected:
+            self._spawn("aggregator", [python, "-m", NODE_MODULES["aggregator"],
+                                       *ros_args("aggregator", self.options)], (NODE_NAMES["aggregator"],))
         if "recorder" in selected:
             self._spawn("recorder", [python, "-u", "-m", NODE_MODULES["recorder"],
                                      *ros_args("recorder", self.options)], (NODE_NAMES["recorder"],))
@@ -230,30 +260,17 @@ class Launcher:
 # --- single-process mode ------------------------------------------------------------------------
 
 def _run_single_process(nodes: Sequence[str], ros_arguments: list[str]) -> None:
-    """Run the given machine nodes in this process, one executor."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-
+    """Run the given machine nodes in this process: one executor, one control loop stepping the
+    plant, then the watchdog, then the controller each period (LinuxCNC's servo thread order:
+    feedback, checks, command)."""
+    from pkm_controller.nodes._runner import run_nodes
     from pkm_controller.nodes.controller_node import ControllerNode
     from pkm_controller.nodes.plant_node import PlantNode
     from pkm_controller.nodes.watchdog_node import WatchdogNode
 
-    classes = {"controller": ControllerNode, "watchdog": WatchdogNode, "plant": PlantNode}
-    rclpy.init(args=[sys.argv[0], *ros_arguments])
-    executor = SingleThreadedExecutor()
-    started = []
-    try:
-        for name in nodes:
-            node = classes[name]()
-            started.append(node)
-            executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        for node in reversed(started):
-            node.destroy_node()
-        rclpy.try_shutdown()
+    classes = {"plant": PlantNode, "watchdog": WatchdogNode, "controller": ControllerNode}
+    run_nodes([classes[name] for name in ("plant", "watchdog", "controller") if name in nodes],
+              [sys.argv[0], *ros_arguments])
 
 
 if __name__ == "__main__":

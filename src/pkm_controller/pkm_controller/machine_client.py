@@ -44,10 +44,11 @@ class MachineClient:
     ALL_STREAMS = ("state", "commanded", "measured", "joints", "command", "pose")
 
     def __init__(self, name: str = "pkm_client", history: int = 20000,
-                 streams: Sequence[str] = ALL_STREAMS) -> None:
+                 streams: Sequence[str] = ALL_STREAMS, aggregated: bool = False) -> None:
         """streams: which of ALL_STREAMS to subscribe to. Each is a 500 Hz stream whose Python
         callbacks cost CPU that the machine's own nodes need on a small host, so a command-line
-        client subscribes only to what it reads (the controller state)."""
+        client subscribes only to what it reads (the controller state). aggregated: also follow
+        /diagnostics_agg (1 Hz; the newest array's statuses by name in `aggregated`)."""
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped
@@ -66,6 +67,7 @@ class MachineClient:
             key: collections.deque(maxlen=history)
             for key in ("state", "commanded", "measured", "joints", "command", "pose")}
         self.diagnostics: dict[str, Any] = {}
+        self.aggregated: dict[str, Any] = {}  # the newest /diagnostics_agg array, by status name
         self._listeners: list[Callable[[str, Any], None]] = []
         stream = conversions.qos_profile(topics.STREAM_QOS)
         command = conversions.qos_profile(topics.COMMAND_QOS)
@@ -82,6 +84,9 @@ class MachineClient:
                 self.node.create_subscription(msg_type, topic, self._store(key), stream)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
                                       conversions.qos_profile(topics.DIAGNOSTICS.qos))
+        if aggregated:
+            self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS_AGG.name, self._on_aggregated,
+                                          conversions.qos_profile(topics.DIAGNOSTICS.qos))
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -108,6 +113,10 @@ class MachineClient:
         with self._lock:
             for status in msg.status:
                 self.diagnostics[status.name] = status
+
+    def _on_aggregated(self, msg: Any) -> None:
+        with self._lock:  # each array is the whole tree: replace, so that removed items go
+            self.aggregated = {status.name: status for status in msg.status}
 
     def add_listener(self, listener: Callable[[str, Any], None]) -> None:
         """Call listener(key, msg) on every stored message (from the spin thread)."""
@@ -151,7 +160,17 @@ class MachineClient:
     def wait_ready(self, timeout_s: float = 15.0, keys: Sequence[str] = ("state", "joints")) -> bool:
         """True once a message of every key has arrived and the publishers are matched."""
         return self.wait_for(lambda: all(self.get(k) is not None for k in keys)
-                             and self.setpoint_pub.get_subscription_count() > 0, timeout_s)
+                             and self._all_matched(self.setpoint_pub, topics.TOOL_SETPOINT.name), timeout_s)
+
+    def _all_matched(self, publisher: Any, topic: str) -> bool:
+        """True when the publisher has matched every subscriber the graph knows of (the controller
+        and, when one runs, the recorder), and at least one: a command published before a
+        subscriber matched is never delivered to it."""
+        matched = publisher.get_subscription_count()
+        return bool(matched > 0 and matched >= self.node.count_subscribers(topic))
+
+    def _wait_matched(self, publisher: Any, topic: str, timeout_s: float = 2.0) -> None:
+        self.wait_for(lambda: self._all_matched(publisher, topic), timeout_s, interval_s=0.005)
 
     def now(self) -> Any:
         return self.node.get_clock().now().to_msg()
@@ -161,6 +180,7 @@ class MachineClient:
     def send_setpoint(self, x: float, y: float, beta: float, *, feed: float = 0.0,
                       frame_id: str = topics.BASE_FRAME, stamp: Any = None) -> Any:
         """Publish one ToolSetpoint (m, m, rad, m/s); returns the stamp it carries."""
+        self._wait_matched(self.setpoint_pub, topics.TOOL_SETPOINT.name)
         stamp = self.now() if stamp is None else stamp
         self.setpoint_pub.publish(conversions.make_setpoint(x, y, beta, feed=feed, stamp=stamp,
                                                             frame_id=frame_id))
@@ -169,6 +189,7 @@ class MachineClient:
     def send_trajectory(self, waypoints: Sequence[tuple[float, float, float, float, float]], *,
                         frame_id: str = topics.BASE_FRAME) -> Any:
         """Publish one ToolTrajectory of (t s, x m, y m, beta rad, feed m/s); returns its stamp."""
+        self._wait_matched(self.trajectory_pub, topics.TOOL_TRAJECTORY.name)
         stamp = self.now()
         self.trajectory_pub.publish(conversions.make_trajectory(waypoints, stamp=stamp, frame_id=frame_id))
         return stamp

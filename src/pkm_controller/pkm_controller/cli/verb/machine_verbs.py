@@ -20,7 +20,7 @@ from typing import Any
 from pkm_controller import errors
 from pkm_controller.cli.verb import Verb
 
-NODE_CHOICES = ("controller", "watchdog", "plant", "recorder")
+NODE_CHOICES = ("controller", "watchdog", "plant", "aggregator", "recorder")
 DEFAULT_CHORD_TOLERANCE_MM = 0.01
 """Default of `run --chord-tolerance-mm` (part_program.DEFAULT_CHORD_TOLERANCE, in mm)."""
 _EXIT_USAGE = 2  # cli/main.py's EXIT_USAGE
@@ -42,14 +42,24 @@ def _finite(value: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number: {value!r}") from None
 
 
-def _client(name: str, streams: tuple[str, ...] | None = None) -> Any:
+def _rate(value: str) -> float:
+    """A control rate from the command line: a finite number of Hz in [1, 5000]."""
+    rate = _finite(value)
+    if not 1.0 <= rate <= 5000.0:
+        raise argparse.ArgumentTypeError(f"{value} Hz: the control rate must be within [1, 5000] Hz")
+    return rate
+
+
+def _client(name: str, streams: tuple[str, ...] | None = None, aggregated: bool = False) -> Any:
     """A MachineClient; streams = None subscribes to every stream (watch), ("state",) to the
     controller state only (move, run, demo: what they follow, and nothing more to process)."""
     try:
         from pkm_controller.machine_client import MachineClient
     except ImportError as error:  # no rclpy or no pkm_interfaces build
         raise errors.RosEnvironmentError(f"ROS environment missing: {error}") from None
-    return MachineClient(name) if streams is None else MachineClient(name, streams=streams)
+    if streams is None:
+        return MachineClient(name, aggregated=aggregated)
+    return MachineClient(name, streams=streams, aggregated=aggregated)
 
 
 def _wait_machine(client: Any, timeout_s: float) -> None:
@@ -76,7 +86,7 @@ def _print_result(result: Any, what: str) -> int:
 
 class UpVerb(Verb):
     name = "up"
-    help = "bring up the simulated machine (controller, watchdog, plant, recorder) until Ctrl-C"
+    help = "bring up the simulated machine (controller, watchdog, plant, aggregator, recorder) until Ctrl-C"
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--machine", default="", help="machine YAML file (default: config/machine.yaml)")
@@ -89,13 +99,21 @@ class UpVerb(Verb):
         parser.add_argument("--bag", default="", help="bag path (default bags/<UTC time>_<run name>.mcap)")
         parser.add_argument("--no-record", action="store_true", help="do not start the recorder")
         parser.add_argument("--ready-timeout", type=float, default=20.0, help="seconds to wait for the nodes")
+        parser.add_argument("--rate", type=_rate, default=None, metavar="HZ",
+                            help="control rate of the whole machine, Hz (default: the nodes' parameter "
+                                 "files, 500 Hz)")
+        parser.add_argument("--realtime-priority", type=int, default=None, choices=range(100), metavar="N",
+                            help="SCHED_FIFO priority of the control loops, 1-99, 0 = normal scheduling "
+                                 "(default: the nodes' parameter, 50; without root or CAP_SYS_NICE the "
+                                 "loops say so and run unprioritised)")
 
     def main(self, args: argparse.Namespace) -> int:
         from pkm_controller.launcher import Launcher, LaunchOptions
 
         options = LaunchOptions(machine_file=args.machine, only=args.only,
                                 single_process=args.single_process, record=not args.no_record,
-                                run_name=args.run_name, bag_path=args.bag)
+                                run_name=args.run_name, bag_path=args.bag, rate_hz=args.rate,
+                                realtime_priority=args.realtime_priority)
         # The handler only records the signal: anything that takes a lock (threading.Event.set)
         # can deadlock when the signal lands while the main thread holds that lock. SIGTERM is
         # turned into the same clean stop as Ctrl-C.
@@ -440,8 +458,42 @@ def _watchdog_level(status: int) -> int:
     return {0: 0, 1: 1, 6: 1, 5: 1, 2: 2, -1: 2, 7: 3}.get(status, 2)
 
 
-def render_tables(client: Any) -> Any:
-    """A rich renderable of the machine's live state (margins, joints, controller, diagnostics)."""
+def aggregated_tree(aggregated: dict[str, Any]) -> Any:
+    """A rich Tree of the /diagnostics_agg statuses (by name, full paths such as
+    /PKM/Controller/control loop), each path segment a branch with its level and message; the
+    root shows the top-level state (diagnostic_aggregator's rule over every item)."""
+    from rich.text import Text
+    from rich.tree import Tree
+
+    from pkm_controller.conversions import diagnostic_level
+    from pkm_controller.diagnostic_analyzers import toplevel_level
+
+    levels = {name: diagnostic_level(status.level) for name, status in aggregated.items()}
+    top = toplevel_level(list(levels.values()))
+    root = Tree(Text.assemble("/diagnostics_agg  ", (_LEVEL_NAME[top], _LEVEL_STYLE[top]),
+                              "" if aggregated else "  (no aggregator: is pkm_diagnostic_aggregator up?)"))
+    branches: dict[str, Any] = {"": root}
+    for name in sorted(aggregated, key=lambda n: [part for part in n.split("/") if part]):
+        parts = [part for part in name.split("/") if part]
+        for depth in range(1, len(parts) + 1):
+            path = "/".join(parts[:depth])
+            if path in branches:
+                continue
+            status = aggregated.get("/" + path)
+            if status is None:
+                label = Text(parts[depth - 1])
+            else:
+                level = levels["/" + path]
+                label = Text.assemble(parts[depth - 1], "  ",
+                                      (_LEVEL_NAME.get(level, str(level)), _LEVEL_STYLE.get(level, "red")),
+                                      "  ", status.message)
+            branches[path] = branches["/".join(parts[:depth - 1])].add(label)
+    return root
+
+
+def render_tables(client: Any, side_by_side: bool = True) -> Any:
+    """A rich renderable of the machine's live state (margins, joints, controller, diagnostics)
+    with the aggregated diagnostics tree beside it (below it when not side_by_side)."""
     from rich.console import Group
     from rich.table import Table
     from rich.text import Text
@@ -494,12 +546,24 @@ def render_tables(client: Any) -> Any:
         level = diagnostic_level(status.level)
         diag.add_row(name, Text(_LEVEL_NAME.get(level, str(level)), style=_LEVEL_STYLE.get(level, "red")),
                      status.message, status.hardware_id)
-    return Group(controller, margins, joints, diag)
+    tables = Group(controller, margins, joints, diag)
+    with client._lock:
+        aggregated = dict(getattr(client, "aggregated", {}))
+    tree = aggregated_tree(aggregated)
+    if not side_by_side:
+        return Group(tables, tree)
+    from rich.table import Table as Grid
+
+    layout = Grid.grid(expand=True)
+    layout.add_column(ratio=3)
+    layout.add_column(ratio=2)
+    layout.add_row(tables, tree)
+    return layout
 
 
 class WatchVerb(Verb):
     name = "watch"
-    help = "live terminal table of margins, joint states and diagnostics"
+    help = "live terminal table of margins, joint states and diagnostics, beside the aggregated tree"
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--once", action="store_true", help="print one snapshot and exit")
@@ -510,20 +574,21 @@ class WatchVerb(Verb):
         from rich.console import Console
         from rich.live import Live
 
-        client = _client("pkm_watch")
+        client = _client("pkm_watch", aggregated=True)
         try:
             console = Console()
+            wide = console.width >= 160  # the tree beside the tables; below them on a narrow terminal
             if args.once:
                 # Diagnostics come at ~1 Hz: gather a little before the snapshot.
                 client.wait_for(lambda: client.get("joints") is not None and len(client.diagnostics) >= 3,
                                 args.wait)
                 time.sleep(min(1.2, args.wait))
-                console.print(render_tables(client))
+                console.print(render_tables(client, side_by_side=wide))
                 return 0 if client.get("joints") is not None else 1
-            with Live(render_tables(client), console=console, refresh_per_second=args.rate) as live:
+            with Live(render_tables(client, wide), console=console, refresh_per_second=args.rate) as live:
                 while True:
                     time.sleep(1.0 / args.rate)
-                    live.update(render_tables(client))
+                    live.update(render_tables(client, console.width >= 160))
         finally:
             client.close()
 
@@ -593,14 +658,14 @@ def summarise_bag(bag: str) -> dict[str, Any]:
     from pkm_interfaces.msg import ControllerState, SingularityMargins
     from rclpy.serialization import deserialize_message
 
-    from pkm_controller import topics
+    from pkm_controller import conversions, topics
     from pkm_controller.bag.reader import read_bag
 
     wanted = {topics.CONTROLLER_STATE.name, topics.MARGINS_COMMANDED.name, topics.MARGINS_MEASURED.name}
     raw, report = read_bag(bag, wanted)
     types = {topics.CONTROLLER_STATE.name: ControllerState, topics.MARGINS_COMMANDED.name: SingularityMargins,
              topics.MARGINS_MEASURED.name: SingularityMargins}
-    t0 = raw[0].log_time if raw else 0
+    t0: int | None = None
     xy_errors: list[float] = []
     beta_errors: list[float] = []
     joint_errors: list[float] = []
@@ -615,7 +680,10 @@ def summarise_bag(bag: str) -> dict[str, Any]:
         topic = message.channel.topic
         msg = deserialize_message(message.data, types[topic])
         counts[topic] += 1
-        t = (message.log_time - t0) * 1e-9
+        # Header stamps, as the figures use (the recorder's receipt time lags when it stalls).
+        stamp_ns = conversions.time_to_ns(msg.header.stamp) or message.log_time
+        t0 = stamp_ns if t0 is None else t0
+        t = (stamp_ns - t0) * 1e-9
         if topic == topics.CONTROLLER_STATE.name:
             ex, ey, eb = (float(v) for v in msg.error_tool)
             if all(math.isfinite(v) for v in (ex, ey, eb)):
@@ -659,7 +727,7 @@ def summarise_bag(bag: str) -> dict[str, Any]:
     def rms(values: list[float]) -> float:
         return math.sqrt(sum(v * v for v in values) / len(values)) if values else math.nan
 
-    duration = (raw[-1].log_time - t0) * 1e-9 if raw else 0.0
+    duration = (raw[-1].log_time - raw[0].log_time) * 1e-9 if raw else 0.0
     return {
         "bag": bag, "complete": report.complete, "duration_s": duration, "counts": counts,
         "xy_error_max": max(xy_errors, default=math.nan), "xy_error_rms": rms(xy_errors),
