@@ -115,21 +115,6 @@ def _role_option(option: str, rate: float, seconds: float, out: str) -> None:
     times: list[float] = []
     latest: dict[str, Any] = {}
 
-    def typed_state(state: controller_core.ControllerState, msg: Any) -> Any:
-        msg.header.stamp = conversions.ns_to_time(state.stamp_ns)
-        msg.header.frame_id = topics.BASE_FRAME
-        msg.joint_names = list(topics.JOINT_NAMES)
-        msg.reference_positions = list(state.reference_joints)
-        msg.reference_velocities = list(state.joint_velocities)
-        msg.feedback_positions = list(state.feedback_joints)
-        msg.error_positions = list(state.error_joints)
-        msg.reference_tool, msg.feedback_tool = list(state.reference_tool), list(state.feedback_tool)
-        msg.error_tool, msg.goal_tool = list(state.error_tool), list(state.goal_tool)
-        msg.mode, msg.status, msg.reason = int(state.mode), int(state.status), state.reason
-        msg.last_command_stamp = conversions.ns_to_time(state.last_command_stamp_ns)
-        msg.arrived = state.arrived
-        return msg
-
     def step_typed(now_ns: int, feedback: Any, prealloc: dict[str, Any] | None) -> None:
         outputs = core.update(now_ns, controller_core.ControllerInputs(feedback=feedback))
         state = outputs.state
@@ -139,14 +124,14 @@ def _role_option(option: str, rate: float, seconds: float, out: str) -> None:
         if prealloc is None:
             command_pub.publish(conversions.joint_command(stamp, state.reference_joints,
                                                           state.joint_velocities, period))
-            state_pub.publish(typed_state(state, ControllerState()))
+            state_pub.publish(conversions.fill_controller_state(ControllerState(), state))
         else:
             command = prealloc["command"]
             command.header.stamp = stamp
             command.points[0].positions = list(state.reference_joints)
             command.points[0].velocities = list(state.joint_velocities)
             command_pub.publish(command)
-            state_pub.publish(typed_state(state, prealloc["state"]))
+            state_pub.publish(conversions.fill_controller_state(prealloc["state"], state))
 
     def feedback_of(msg: Any) -> Any:
         positions = conversions.joint_positions(msg)

@@ -24,7 +24,6 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 20))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -108,29 +107,12 @@ def core_costs() -> dict[str, float]:
             lambda: (joint_encoder.encode(state.stamp_ns, state.feedback_joints, (0.0,) * 3, (0.0,) * 3),
                      pose_encoder.encode(state.stamp_ns, state.feedback_tool))),
         "typed (before): build + serialize ControllerState": per_call_us(
-            lambda: serialize_message(_fill_state(typed_state, state))),
+            lambda: serialize_message(conversions.fill_controller_state(typed_state, state))),
         "typed (before): build + serialize PoseStamped": per_call_us(
             lambda: serialize_message(conversions.pose_stamped(state.feedback_tool, machine.geometry.psi,
                                                                conversions.ns_to_time(state.stamp_ns)))),
         "reference: rclpy clock now()": per_call_us(_clock_now()),
     }
-
-
-def _fill_state(msg: Any, state: Any) -> Any:
-    from pkm_controller import conversions, topics
-
-    msg.header.stamp = conversions.ns_to_time(state.stamp_ns)
-    msg.header.frame_id = topics.BASE_FRAME
-    msg.joint_names = list(topics.JOINT_NAMES)
-    msg.reference_positions = list(state.reference_joints)
-    msg.reference_velocities = list(state.joint_velocities)
-    msg.feedback_positions = list(state.feedback_joints)
-    msg.error_positions = list(state.error_joints)
-    msg.reference_tool, msg.feedback_tool = list(state.reference_tool), list(state.feedback_tool)
-    msg.error_tool, msg.goal_tool = list(state.error_tool), list(state.goal_tool)
-    msg.mode, msg.status, msg.reason = int(state.mode), int(state.status), state.reason
-    msg.arrived = bool(state.arrived)
-    return msg
 
 
 def _clock_now() -> Callable[[], object]:

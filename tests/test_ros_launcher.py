@@ -4,10 +4,13 @@ make one machine (as on two hosts of one DDS domain)."""
 
 from __future__ import annotations
 
+import itertools
 import os
 import re
 import signal
+import statistics
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -92,3 +95,48 @@ def test_single_process_machine_moves_and_stops_cleanly(spawn):
     up.popen.wait(40)
     assert up.popen.returncode == 0, up.output()
     assert not _alive(pids["machine"]) and not _alive(pids["aggregator"])
+
+
+def test_rate_sets_the_period_of_the_whole_machine(spawn):
+    """`./pkm up --rate 1000`: the controller's commands and state, the plant's joint states and the
+    watchdog's margins all come once per millisecond (median spacing of their header stamps)."""
+    from pkm_controller import conversions
+
+    up = spawn([*UP, "--rate", "1000", "--no-record"], timeout_s=90, name="up_rate")
+    assert wait_for(lambda: "machine up" in up.output() or not up.running(), 45.0), up.output()
+    with MachineClient("rate_test_client", streams=("state", "joints", "measured")) as client:
+        assert client.wait_ready(15.0)
+        start = time.monotonic()
+        time.sleep(2.0)
+        for key in ("state", "joints", "measured"):
+            stamps = [conversions.time_to_ns(m.header.stamp) for m in client.since(key, start)]
+            spacing = statistics.median(b - a for a, b in itertools.pairwise(stamps))
+            assert abs(spacing - 1_000_000) < 100_000, (key, spacing)
+    up.send_signal(signal.SIGINT)
+    up.popen.wait(40)
+    assert up.popen.returncode == 0, up.output()
+
+
+@pytest.mark.parametrize(("rate", "node", "expected"), [
+    (None, "controller", []),
+    (1000.0, "controller", ["control_rate_hz:=1000.0"]),
+    (1000.0, "watchdog", ["loop_rate_hz:=1000.0"]),
+    (2000.0, "plant", ["publish_rate_hz:=2000.0", "plant_rate_hz:=2000.0"]),
+    (250.0, "plant", ["publish_rate_hz:=250.0", "plant_rate_hz:=1000.0"]),
+    (1000.0, "recorder", []),
+])
+def test_one_rate_reaches_every_loop(rate, node, expected):
+    from pkm_controller.launcher import LaunchOptions, ros_args
+
+    args = ros_args(node, LaunchOptions(rate_hz=rate))
+    overrides = [args[i + 1] for i, a in enumerate(args) if a == "-p" and "rate_hz" in args[i + 1]]
+    assert overrides == expected
+
+
+def test_realtime_priority_reaches_the_machine_nodes_only():
+    from pkm_controller.launcher import LaunchOptions, ros_args
+
+    for node in ("controller", "watchdog", "plant"):
+        assert "realtime_priority:=0" in ros_args(node, LaunchOptions(realtime_priority=0))
+        assert not any("realtime_priority" in a for a in ros_args(node, LaunchOptions()))
+    assert not any("realtime_priority" in a for a in ros_args("recorder", LaunchOptions(realtime_priority=7)))

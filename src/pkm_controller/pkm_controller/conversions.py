@@ -357,6 +357,24 @@ def joint_command_cdr(stamp_ns: int, positions: Triple, velocities: Triple, peri
     return _JOINT_COMMAND.encode(stamp_ns, positions, velocities, round(period_s * 1e9))
 
 
+def fill_controller_state(msg: object, state: controller_core.ControllerState) -> object:
+    """Fill a typed pkm_interfaces/ControllerState (new or reused) with the core's state; the typed
+    twin of controller_state_cdr (the machine publishes the bytes; benchmarks compare the two)."""
+    msg.header.stamp = ns_to_time(state.stamp_ns)
+    msg.header.frame_id = topics.BASE_FRAME
+    msg.joint_names = list(topics.JOINT_NAMES)
+    msg.reference_positions = list(state.reference_joints)
+    msg.reference_velocities = list(state.joint_velocities)
+    msg.feedback_positions = list(state.feedback_joints)
+    msg.error_positions = list(state.error_joints)
+    msg.reference_tool, msg.feedback_tool = list(state.reference_tool), list(state.feedback_tool)
+    msg.error_tool, msg.goal_tool = list(state.error_tool), list(state.goal_tool)
+    msg.mode, msg.status, msg.reason = int(state.mode), int(state.status), state.reason
+    msg.last_command_stamp = ns_to_time(state.last_command_stamp_ns)
+    msg.arrived = bool(state.arrived)
+    return msg
+
+
 def controller_state_cdr(state: controller_core.ControllerState) -> bytes:
     """CDR of a ControllerState message of the core's state."""
     return _CONTROLLER_STATE.encode(

@@ -15,6 +15,7 @@ core under a lock, between two periods.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 from typing import Any
@@ -185,8 +186,6 @@ class ControllerNode(Node):
                     return SetParametersResult(successful=False, reason="require_watchdog must be a bool")
             elif not (isinstance(p.value, float | int) and math.isfinite(p.value) and p.value > 0):
                 return SetParametersResult(successful=False, reason=f"{p.name} must be a positive number")
-        import dataclasses
-
         with self.lock:
             self.config = dataclasses.replace(self.config, **{p.name: p.value for p in params})
             self.core.config = self.config

@@ -14,6 +14,7 @@ stale_publish_rate_hz, and STALE on /diagnostics ("pkm_watchdog: singularity mar
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 from pkm_interfaces.msg import ControllerState, SingularityMargins
@@ -137,8 +138,6 @@ class WatchdogNode(Node):
         status.add("leaving multiplier [-]", self.config.leaving_multiplier)
 
     def _diag_inputs(self, status: diagnostics.StatusBuilder) -> None:
-        import time
-
         now = time.time_ns() * 1e-9
         status.summary(diagnostics.OK, "inputs fresh")
         for source, what in ((self.core.commanded, "controller state"), (self.core.measured, "joint_states")):
