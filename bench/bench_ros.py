@@ -6,7 +6,8 @@ machine (raw, as `ros2 bag record` or a viewer would):
 - control rate held and period error, from the header stamps of /pkm_controller/controller_state
   in the recorded bag; the share of periods longer than 1.5 x nominal;
 - latency from a setpoint publish to (a) the first ControllerState that shows it accepted and (b)
-  the first joint command that moves, both as received by this client (two process hops);
+  the first joint command that moves: on the machine's clock (the header stamp of that state or
+  command minus the setpoint's stamp, one process hop) and as received by this client (two hops);
 - nominal moves: `--moves` setpoints to random poses across the useful workspace (seeded; combined
   margin >= 0.2, beta inside 80 % of its range) at the maximum feed, and their outcomes (faults);
 - the share of measured samples the watchdog evaluated (/pkm/margins/measured vs /joint_states);
@@ -285,6 +286,8 @@ class BenchClient:
             if watch and "accepted" not in watch and state.last_command_stamp_ns == watch["stamp_ns"] \
                     and state.status == 0:
                 watch["accepted"] = t
+                # On the machine's own clock: the stamp of the period that took the setpoint.
+                watch["accepted_stamp_ms"] = (state.stamp_ns - watch["stamp_ns"]) * 1e-6
 
     def _on_command(self, data: bytes) -> None:
         from pkm_controller import cdr
@@ -294,10 +297,12 @@ class BenchClient:
             watch = self.watch
             if not watch or "moved" in watch:
                 return
-        positions = cdr.decode_joint_trajectory(data).points[0].positions
+        command = cdr.decode_joint_trajectory(data)
+        positions = command.points[0].positions
         with self.lock:
             if max(abs(a - b) for a, b in zip(positions, watch["rest"], strict=True)) > 1e-9:
                 watch["moved"] = t
+                watch["moved_stamp_ms"] = (command.stamp_ns - watch["stamp_ns"]) * 1e-6
 
     def move(self, target: tuple[float, float, float], feed: float, timeout_s: float) -> dict[str, Any]:
         """One setpoint; returns the outcome, both latencies (ms) and the elapsed time."""
@@ -338,6 +343,7 @@ class BenchClient:
         for key in ("accepted", "moved"):
             if key in watch:
                 result[f"{key}_ms"] = (watch[key] - t0) * 1e3
+                result[f"{key}_stamp_ms"] = watch[f"{key}_stamp_ms"]
         return result
 
     def wait_matched(self, timeout_s: float) -> bool:
@@ -448,6 +454,9 @@ def measure_machine(rate: float, layout: str, moves: int, feed: float, priority:
             "outcomes": outcomes, "failures": failures,
             "accepted": distribution([r["accepted_ms"] for r in results if "accepted_ms" in r]),
             "moved": distribution([r["moved_ms"] for r in results if "moved_ms" in r]),
+            "accepted_on_machine": distribution([r["accepted_stamp_ms"] for r in results
+                                                 if "accepted_stamp_ms" in r]),
+            "moved_on_machine": distribution([r["moved_stamp_ms"] for r in results if "moved_stamp_ms" in r]),
             "cpu_percent": cpu, "machine_cpu_percent": machine_cpu,
             "machine_and_recorder_cpu_percent": machine_cpu + cpu.get("recorder", 0.0),
             **figures}
@@ -500,7 +509,10 @@ def print_machine(m: dict[str, Any], floor: dict[str, float], pingpong: dict[str
         print(f"{'period error ' + key[:-3] + ' [ms]':34s} {p[key]:12.3f} {floor[key]:18.3f}")
     long_machine, long_floor = 100 * p["long_share"], 100 * floor["long_share"]
     print(f"{'periods > 1.5 x nominal [%]':34s} {long_machine:12.3f} {long_floor:18.3f}")
-    for key, what in (("accepted", "setpoint -> accepted state"), ("moved", "setpoint -> first command")):
+    for key, what in (("accepted_on_machine", "machine: setpoint -> accepting state"),
+                      ("moved_on_machine", "machine: setpoint -> first command"),
+                      ("accepted", "client: setpoint -> accepted state"),
+                      ("moved", "client: setpoint -> first command")):
         d = m[key]
         print(f"{what + ' p50/p99/max [ms]':34s} {d['p50_ms']:.2f} / {d['p99_ms']:.2f} / {d['max_ms']:.2f}"
               f"   (n={d['n']}; floor one way p50 {pingpong['p50_ms']:.2f}, p99 {pingpong['p99_ms']:.2f})")

@@ -8,8 +8,11 @@ from __future__ import annotations
 
 import gc
 import signal
+import sys
 from collections.abc import Callable, Sequence
 from typing import Any
+
+GIL_SWITCH_INTERVAL_S = 1e-4
 
 
 def start_loop(nodes: Sequence[Any], name: str) -> Any:
@@ -30,6 +33,9 @@ def start_loop(nodes: Sequence[Any], name: str) -> Any:
     # of the collector's generations, so that a full collection in the loop stays short.
     gc.collect()
     gc.freeze()
+    # A woken loop waits for the GIL at most this long (s) while the executor thread runs Python
+    # (diagnostics, services); CPython's default is 5 ms, longer than a period at 500 Hz.
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     loop.start()
     return loop
 
