@@ -85,6 +85,26 @@ def take_newest(subscription: Any) -> bytes | None:
             newest = result[0]
 
 
+HELPER_PRIORITY_OFFSET = 10
+"""The process's other threads (the executor's, the middleware's) run SCHED_FIFO this much below
+the loop: the loop needs the GIL and the middleware's locks that they hold for moments, and on a
+loaded host a normally scheduled holder was preempted for up to 335 ms (priority inversion,
+measured at 1 kHz under a load average of 7)."""
+
+
+def prioritise_threads(priority: int, logger: Any) -> None:
+    """SCHED_FIFO at `priority` for every thread of this process that exists now (threads they
+    start later inherit it); logs once and does nothing when the system refuses."""
+    if priority <= 0:
+        return
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+        for tid in tids:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError, ValueError) as error:
+        logger.warning(f"SCHED_FIFO {priority} for the process's threads refused ({error})")
+
+
 class LoopStats:
     """Timing of the loop: periods run, periods skipped, lateness (s), step duration (s)."""
 
@@ -134,7 +154,8 @@ class ControlLoop:
             ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_TIMERSLACK, _TIMER_SLACK_NS, 0, 0, 0)
         if self.realtime_priority > 0:
             try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.realtime_priority))
+                os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO,
+                                      os.sched_param(self.realtime_priority))
                 self.logger.info(f"{self.name}: SCHED_FIFO priority {self.realtime_priority}")
             except (OSError, AttributeError) as error:
                 self.logger.warning(f"{self.name}: SCHED_FIFO refused ({error}); running unprioritised")

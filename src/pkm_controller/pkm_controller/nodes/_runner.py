@@ -19,7 +19,7 @@ def start_loop(nodes: Sequence[Any], name: str) -> Any:
     """One ControlLoop stepping the realtime_step of each node (in order) at the first node's
     period, or None when no node has one; the loop's statistics are attached to every node
     (loop_stats) for its diagnostics."""
-    from pkm_controller.nodes._realtime import ControlLoop
+    from pkm_controller.nodes._realtime import HELPER_PRIORITY_OFFSET, ControlLoop, prioritise_threads
 
     stepped = [n for n in nodes if hasattr(n, "realtime_step")]
     if not stepped:
@@ -36,6 +36,8 @@ def start_loop(nodes: Sequence[Any], name: str) -> Any:
     # A woken loop waits for the GIL at most this long (s) while the executor thread runs Python
     # (diagnostics, services); CPython's default is 5 ms, longer than a period at 500 Hz.
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    prioritise_threads(max(1, priority - HELPER_PRIORITY_OFFSET) if priority > 0 else 0,
+                       stepped[0].get_logger())
     loop.start()
     return loop
 
