@@ -389,6 +389,7 @@ def bag_figures(bag: str, t0_ns: int, t1_ns: int, rate: float) -> dict[str, Any]
             in_window[message.channel.topic] += 1
     joint_states = in_window[topics.JOINT_STATES.name]
     return {"period": period_stats(np.array(stamps), rate), "fault_states": faults, "counts": counts,
+            "controller_loop": controller_loop_stats(raw, t0_ns, t1_ns), "states_in_window": len(stamps),
             "watchdog_measured_share": in_window[topics.MARGINS_MEASURED.name] / joint_states
             if joint_states else math.nan}
 
@@ -406,6 +407,34 @@ def observer_coverage(bag: str, observed: dict[str, list[int]]) -> dict[str, tup
         published = sum(1 for m in raw if m.channel.topic == topic and first <= m.publish_time <= last)
         coverage[topic] = (count, published)
     return coverage
+
+
+def controller_loop_stats(raw: list[Any], t0_ns: int, t1_ns: int) -> dict[str, float]:
+    """The controller's own loop counters (its "control loop" diagnostics) at the window's ends:
+    periods run and skipped, step overruns, in the window; the largest lateness (s) since start.
+    Beside the bag's stamps they tell a late period from a sample the recorder did not get."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    from pkm_controller import topics
+
+    samples: list[tuple[int, dict[str, str]]] = []
+    for message in raw:
+        if message.channel.topic != topics.DIAGNOSTICS.name:
+            continue
+        for status in deserialize_message(message.data, DiagnosticArray).status:
+            if status.name == f"{topics.CONTROLLER_NODE}: control loop":
+                samples.append((message.publish_time, {kv.key: kv.value for kv in status.values}))
+    before = [v for t, v in samples if t <= t0_ns]
+    after = [v for t, v in samples if t <= t1_ns]
+    if not before or not after or "periods [-]" not in after[-1]:
+        return {}
+    first, last = before[-1], after[-1]
+    keys = {"periods": "periods [-]", "skipped": "periods skipped [-]", "overruns": "step overruns [-]"}
+    out = {name: float(last[key]) - float(first[key]) for name, key in keys.items()}
+    out["max_lateness_ms"] = float(last["max lateness [s]"]) * 1e3
+    out["mean_step_ms"] = float(last["mean step [s]"]) * 1e3
+    return out
 
 
 def measure_machine(rate: float, layout: str, moves: int, feed: float, priority: int) -> dict[str, Any]:
@@ -520,6 +549,11 @@ def print_machine(m: dict[str, Any], floor: dict[str, float], pingpong: dict[str
     for failure in m["failures"]:
         print(f"    {failure}")
     print(f"{'watchdog measured samples [%]':34s} {100 * m['watchdog_measured_share']:12.2f}")
+    loop = m.get("controller_loop") or {}
+    if loop:
+        print(f"{'controller loop (own counters)':34s} {loop['periods']:.0f} periods, {loop['skipped']:.0f} "
+              f"skipped, {loop['overruns']:.0f} overruns, mean step {loop['mean_step_ms']:.3f} ms, max "
+              f"lateness {loop['max_lateness_ms']:.2f} ms; states recorded {m['states_in_window']}")
     for name, value in m["cpu_percent"].items():
         print(f"{'CPU ' + name + ' [% of a core]':34s} {value:12.1f}")
     print(f"{'CPU machine nodes [% of a core]':34s} {m['machine_cpu_percent']:12.1f}"

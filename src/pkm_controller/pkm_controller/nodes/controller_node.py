@@ -238,6 +238,7 @@ class ControllerNode(Node):
                 status.add(f"reference {name}", value)
         loop = getattr(self, "loop_stats", None)
         if loop is not None:
+            status.add("periods [-]", loop.periods)
             status.add("periods skipped [-]", loop.skipped)
             status.add("step overruns [-]", loop.overruns)
             status.add("max lateness [s]", loop.max_late_s)
