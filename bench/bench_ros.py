@@ -511,7 +511,7 @@ def measure_demo_loop(minutes: float) -> dict[str, Any]:
             launcher.wait_ready(40.0)
             observer = _spawn_role(OBSERVER_ROLE, str(minutes * 60 + 600), observer_out)
             with MachineClient("bench_demo_client", streams=("state",)) as client:
-                assert client.wait_ready(20.0)
+                assert client.wait_ready(20.0, keys=("state",)), "machine not ready"
                 while time.monotonic() - t0 < minutes * 60:
                     steps = load_part_program(program, _start_pose(client))
                     runs.append(run_program(client, steps, 300.0, verbose=False))
@@ -564,7 +564,8 @@ def print_machine(m: dict[str, Any], floor: dict[str, float], pingpong: dict[str
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--moves", type=int, default=100, help="nominal moves per configuration")
+    parser.add_argument("--moves", type=int, default=100,
+                        help="nominal moves per configuration (0: no configuration, e.g. the demo loop only)")
     parser.add_argument("--feed", type=float, default=0.2, help="feed of the moves, m/s")
     parser.add_argument("--rates", type=float, nargs="+", default=[500.0, 1000.0])
     parser.add_argument("--layouts", nargs="+", default=["multi", "single"], choices=["multi", "single"])
@@ -590,7 +591,7 @@ def main() -> int:
     results: dict[str, Any] = {"load_average_start": load}
     pingpong = measure_ping_pong(args.floor_seconds)
     results["pingpong_floor"] = pingpong
-    for priority in args.realtime_priority:
+    for priority in args.realtime_priority if args.moves > 0 else ():
         for layout in args.layouts:
             for rate in args.rates:
                 floor = measure_timer_floor(rate, args.floor_seconds)
