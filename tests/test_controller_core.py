@@ -279,6 +279,12 @@ def test_modes_match_the_message_constants() -> None:
         assert getattr(ControllerState, f"MODE_{mode.name}") == mode.value
 
 
+def test_mode_labels_are_the_constant_names() -> None:
+    for mode in ControllerMode:
+        assert ControllerMode.label_of(mode.value) == mode.name
+    assert ControllerMode.label_of(3) == "TRAJECTORY" and ControllerMode.label_of(6) == "6"
+
+
 def safety_faults(stuck_axis: int) -> object:
     from pkm_controller.plant_model import FaultInjection
 

@@ -13,14 +13,12 @@ import time
 import pytest
 
 from pkm_controller import conversions
+from pkm_controller.controller_core import ControllerMode
 from pkm_controller.machine import load_machine
+from pkm_controller.safety import CommandStatus
 from ros_client import MachineClient, max_joint_motion, now_ns, start_machine, stop_machine, wait_settled
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
-
-ControllerStatus = {"OK": 0, "REFUSED_NON_FINITE": 1, "REFUSED_FRAME": 2, "REFUSED_STALE": 3,
-                    "REFUSED_OUTSIDE_WORKSPACE": 4, "REFUSED_DISABLED": 8, "FAULT": 10}
-
 
 @pytest.fixture(scope="module")
 def machine(tmp_path_factory):
@@ -103,7 +101,7 @@ def test_bad_setpoint_is_refused_and_machine_holds(machine, geometry, case):
                                  frame_id=spec.get("frame_id", "pkm_base"), stamp=stamp)
     result = client.wait_result(stamp, 10.0)
     assert result.outcome == "refused", result
-    assert result.status == ControllerStatus[spec["status"]], result
+    assert result.status == CommandStatus[spec["status"]], result
     assert result.reason  # a specific reason, e.g. naming the coordinate
     time.sleep(0.3)
     # The machine holds: no joint moved by more than two encoder counts since the send.
@@ -194,7 +192,7 @@ def test_trajectory_with_a_bad_waypoint_is_refused_whole_and_machine_holds(machi
                                     (2.0, *good, 0.0, -1.0)])
     result = client.wait_result(stamp, 10.0)
     assert result.outcome == "refused", result
-    assert result.status == ControllerStatus["REFUSED_OUTSIDE_WORKSPACE"], result
+    assert result.status == CommandStatus["REFUSED_OUTSIDE_WORKSPACE"], result
     assert "waypoint 1" in result.reason
     time.sleep(0.3)
     assert max_joint_motion(client, t0) < 2.5e-6  # nothing of it was executed
@@ -223,7 +221,7 @@ def test_cli_run_streams_g64_moves_as_one_blended_trajectory(machine, geometry, 
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "lines 3-6 (blended, 4 moves): arrived" in proc.stdout
     # The controller ran it as one trajectory and never came to rest at the intermediate corners.
-    states = [s for s in client.since("state", t0) if s.mode == 3]  # MODE_TRAJECTORY
+    states = [s for s in client.since("state", t0) if s.mode == ControllerMode.TRAJECTORY]
     assert states
     corners = [_inside(geometry, 0.1, 0.1), _inside(geometry, -0.1, 0.1), _inside(geometry, -0.1, -0.1)]
     for corner in corners[1:]:

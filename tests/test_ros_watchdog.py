@@ -17,11 +17,10 @@ import pytest
 
 from pkm_controller import conversions, kinematics, safety
 from pkm_controller.machine import load_machine
+from pkm_controller.safety import CommandStatus, WatchdogStatus
 from ros_client import MachineClient, start_machine, stop_machine
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
-
-HALTED_BY_WATCHDOG = 9
 
 
 def _path_and_thresholds(geometry):
@@ -81,11 +80,13 @@ def test_crossing_the_band_slows_then_halts_before_the_hard_threshold(band_machi
     assert math.isclose(m.halt_threshold, halt) and math.isclose(m.decelerate_threshold, decelerate)
     result = client.move(*goal, feed=0.1, timeout_s=60.0)
     assert result.outcome == "halted", result
-    assert result.status == HALTED_BY_WATCHDOG
+    assert result.status == CommandStatus.HALTED_BY_WATCHDOG
     commanded = [msg for msg in client.since("commanded", 0.0)
-                 if msg.status != 7 and all(math.isfinite(v) for v in (msg.x, msg.y, msg.margin))]
+                 if msg.status != WatchdogStatus.STALE_INPUT
+                 and all(math.isfinite(v) for v in (msg.x, msg.y, msg.margin))]
     statuses = [int(msg.status) for msg in commanded]
-    assert 1 in statuses, "never DECELERATE_APPROACHING"  # slowed down in the band
+    # Slowed down in the band.
+    assert WatchdogStatus.DECELERATE_APPROACHING in statuses, "never DECELERATE_APPROACHING"
     # The commanded pose never went below the hard threshold (tolerance: one control period of
     # crawl at the 2 % scale floor).
     margins = [msg.margin for msg in commanded]
@@ -114,7 +115,7 @@ def test_halted_machine_may_move_away_again(band_machine):
 def test_silent_watchdog_halts_the_controller(band_machine):
     procs, client, _ = band_machine
     procs["watchdog"].send_signal(signal.SIGKILL)
-    assert client.wait_for(lambda: client.get("state").status == HALTED_BY_WATCHDOG
+    assert client.wait_for(lambda: client.get("state").status == CommandStatus.HALTED_BY_WATCHDOG
                            and "watchdog silent" in client.get("state").reason, 5.0)
     ws = load_machine(None).workspace
     result = client.move(ws.center[0] + 0.05 * ws.side, ws.center[1], 0.0, timeout_s=10.0)

@@ -211,6 +211,21 @@ def test_status_values_match_the_messages() -> None:
         assert constants == {member.name: member.value for member in enum_type}
 
 
+def test_status_labels_are_the_constant_names_and_every_code_has_one() -> None:
+    # The CLI and the bag summary print these labels; a code no member has prints as its number.
+    for enum_type in (WatchdogStatus, CommandStatus):
+        for member in enum_type:
+            assert enum_type.label_of(member.value) == member.name
+    assert CommandStatus.label_of(3) == "REFUSED_STALE" and WatchdogStatus.label_of(-1) == "INVALID_INPUT"
+    assert CommandStatus.label_of(11) == "11" and WatchdogStatus.label_of(3) == "3"
+
+
+def test_the_refusals_are_the_refused_codes_one_to_eight() -> None:
+    refusals = [code for code in range(-2, 13) if CommandStatus.is_refusal(code)]
+    assert refusals == list(range(1, 9))
+    assert all(CommandStatus(code).name.startswith("REFUSED_") for code in refusals)
+
+
 # ---- hysteresis ------------------------------------------------------------------------------
 
 def test_hysteresis_approach_decelerate_halt_latch_leave_ok() -> None:

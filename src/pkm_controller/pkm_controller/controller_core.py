@@ -38,6 +38,7 @@ from pkm_controller.kinematics import Geometry, Status, direct_kinematics, margi
 from pkm_controller.safety import (
     CommandStatus,
     HysteresisMonitor,
+    MessageEnum,
     WatchdogConfig,
     WatchdogStatus,
     check_pose,
@@ -56,8 +57,9 @@ MIN_SCALE = 0.02
 halt threshold, so the margin would approach it only asymptotically."""
 
 
-class ControllerMode(enum.IntEnum):
-    """What the controller is doing; same values as the MODE_* constants of ControllerState.msg."""
+class ControllerMode(MessageEnum):
+    """What the controller is doing; same values as the MODE_* constants of ControllerState.msg
+    (`ControllerMode.label_of(code)` names a received mode)."""
 
     DISABLED = 0
     HOLD = 1

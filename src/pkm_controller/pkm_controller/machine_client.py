@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pkm_controller import conversions, topics
+from pkm_controller.safety import CommandStatus
 
 Pose = tuple[float, float, float]
 
@@ -197,7 +198,6 @@ class MachineClient:
     def wait_result(self, stamp: Any, timeout_s: float, halt_grace_s: float = 1.5) -> MoveResult:
         """Follow ControllerState until the command with `stamp` arrives, is refused, faults, or
         stays halted by the watchdog for halt_grace_s (s)."""
-        C = _controller_state_type()
         t0 = time.monotonic()
         halted_since: float | None = None
         state = None
@@ -205,11 +205,11 @@ class MachineClient:
             state = self.get("state")
             if state is not None and conversions.same_stamp(state.last_command_stamp, stamp):
                 elapsed = time.monotonic() - t0
-                if state.status == C.STATUS_FAULT:
+                if state.status == CommandStatus.FAULT:
                     return MoveResult("fault", state.status, state.reason, state, elapsed)
-                if 1 <= state.status <= 8:
+                if CommandStatus.is_refusal(state.status):
                     return MoveResult("refused", state.status, state.reason, state, elapsed)
-                if state.status == C.STATUS_HALTED_BY_WATCHDOG:
+                if state.status == CommandStatus.HALTED_BY_WATCHDOG:
                     halted_since = halted_since or time.monotonic()
                     if time.monotonic() - halted_since > halt_grace_s:
                         return MoveResult("halted", state.status, state.reason, state, elapsed)
@@ -268,11 +268,6 @@ class MachineClient:
         plant = self.call(topics.PLANT_RESET_FAULTS[0], ResetFaults, ResetFaults.Request())
         controller = self.call(topics.CONTROLLER_RESET_FAULTS[0], ResetFaults, ResetFaults.Request())
         return plant, controller
-
-
-def _controller_state_type() -> Any:
-    from pkm_interfaces.msg import ControllerState
-    return ControllerState
 
 
 def tool_error(state: Any) -> float:

@@ -30,7 +30,23 @@ from pkm_controller import errors
 from pkm_controller.kinematics import Geometry, Margins, Status, Thresholds, inverse_kinematics
 
 
-class WatchdogStatus(enum.IntEnum):
+class MessageEnum(enum.IntEnum):
+    """Base of the enums that mirror the integer constants of a .msg file (STATUS_*, MODE_*):
+    each member's name is the constant's name without its prefix, and that name is the label the
+    CLI, the bag summary and the logs show (as MoveIt Servo's datatypes.hpp keeps its code -> text
+    map beside the enum). A test checks every member against its .msg constant."""
+
+    @classmethod
+    def label_of(cls, code: int) -> str:
+        """The label of a code as a message carries it ("REFUSED_STALE" for 3), or the number
+        itself ("11") for a code this enum does not have (a newer sender, a garbled message)."""
+        try:
+            return cls(code).name
+        except ValueError:
+            return str(code)
+
+
+class WatchdogStatus(MessageEnum):
     """Watchdog status; same values as the STATUS_* constants of SingularityMargins.msg
     (and of moveit_servo's StatusCode where they exist)."""
 
@@ -43,7 +59,7 @@ class WatchdogStatus(enum.IntEnum):
     STALE_INPUT = 7
 
 
-class CommandStatus(enum.IntEnum):
+class CommandStatus(MessageEnum):
     """Status of a command; same names and values as the STATUS_* constants of
     ControllerState.msg."""
 
@@ -58,6 +74,12 @@ class CommandStatus(enum.IntEnum):
     REFUSED_DISABLED = 8
     HALTED_BY_WATCHDOG = 9
     FAULT = 10
+
+    @classmethod
+    def is_refusal(cls, code: int) -> bool:
+        """True for the REFUSED_* codes (1 to 8): the command was not accepted; False for OK,
+        HALTED_BY_WATCHDOG, FAULT and any code this enum does not have."""
+        return cls.label_of(code).startswith("REFUSED_")
 
 
 @dataclass(frozen=True)
