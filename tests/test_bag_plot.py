@@ -102,7 +102,7 @@ def test_plot_writes_the_four_figures_next_to_the_bag(tmp_path):
 def test_the_figure_and_the_summary_use_the_header_stamps_and_agree(tmp_path):
     # A recorder stall (periods 50-120 received at once) must not bend the time axis, and the
     # tracking error figure shows the values the summary reports.
-    from pkm_controller.cli.verb.machine_verbs import summarise_bag
+    from pkm_controller.bag.summary import summarise_bag
 
     bag = tmp_path / "stalled.mcap"
     machine_bag(bag, stall=(50, 120))
@@ -113,3 +113,19 @@ def test_the_figure_and_the_summary_use_the_header_stamps_and_agree(tmp_path):
     assert float(np.abs(np.array(series.error)).max()) == summary["joint_error_max"]
     assert [round(t, 3) for t, _ in series.events] == [0.24, 0.3]
     assert [round(t, 3) for t, _ in summary["events"] if "controller" in _][:1] == [0.3]
+
+
+def test_the_summary_reads_a_bag_without_ros(tmp_path):
+    # bag/ never imports rclpy: the summary decodes with pkm_controller.cdr.
+    import subprocess
+    import sys
+
+    bag = tmp_path / "run.mcap"
+    machine_bag(bag)
+    code = ("import sys\nfrom pkm_controller.bag.summary import format_summary, summarise_bag\n"
+            f"text = format_summary(summarise_bag({str(bag)!r}))\n"
+            "ros = sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py', "
+            "'pkm_interfaces'))\n"
+            "print('ROS', ros, 'EVENTS', text.count('t = '))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert "ROS [] EVENTS 2" in out.stdout, out.stdout + out.stderr

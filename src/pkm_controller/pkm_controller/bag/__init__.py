@@ -12,4 +12,5 @@ player nodes (nodes/recorder_node.py, nodes/player_node.py) are thin wrappers ov
 - repair.py:  rewrites a truncated bag into a fully indexed one.
 - info.py:    `ros2 bag info`-like summary.
 - plot.py:    PNG figures of a machine run.
+- summary.py: the run summary of `./pkm demo` (tracking error, margin minima, events).
 """
