@@ -455,7 +455,7 @@ def measure_machine(rate: float, layout: str, moves: int, feed: float, priority:
 
 def measure_demo_loop(minutes: float) -> dict[str, Any]:
     """Loop the demo part program on the machine (500 Hz, recorder and observer on)."""
-    from pkm_controller.cli.verb.machine_verbs import _start_pose, run_program
+    from pkm_controller.cli.api.program import run_program, start_pose
     from pkm_controller.launcher import Launcher, LaunchOptions
     from pkm_controller.machine_client import MachineClient
     from pkm_controller.part_program import load_part_program
@@ -475,7 +475,7 @@ def measure_demo_loop(minutes: float) -> dict[str, Any]:
             with MachineClient("bench_demo_client", streams=("state",)) as client:
                 assert client.wait_ready(20.0)
                 while time.monotonic() - t0 < minutes * 60:
-                    steps = load_part_program(program, _start_pose(client))
+                    steps = load_part_program(program, start_pose(client))
                     runs.append(run_program(client, steps, 300.0, verbose=False))
         finally:
             if observer is not None:

@@ -13,8 +13,8 @@ from typing import Any
 
 import pytest
 
+from pkm_controller.cli.api.program import blended_runs, controller_limits, pause_for_user, run_program
 from pkm_controller.cli.main import EXIT_INPUT, EXIT_OK, EXIT_USAGE, main
-from pkm_controller.cli.verb import machine_verbs
 from pkm_controller.part_program import parse_gcode
 
 REPO = Path(__file__).resolve().parents[1]
@@ -175,7 +175,7 @@ def test_run_program_sends_arcs_as_trajectories_and_pauses_for_the_user(
     steps = parse_gcode("G21 G90 F600\nG1 X10\nG2 X20 Y0 I5\nM0\nG64\nG1 X30\nG1 X40\nG61 G1 X50\nM2\n")
     paused: list[int] = []
     client = _FakeClient()
-    code, verdict = machine_verbs.run_program(client, steps, 60.0,
+    code, verdict = run_program(client, steps, 60.0,
                                               pause=lambda step: paused.append(step.line))
     out = capsys.readouterr().out
     arc = sum(1 for s in steps if s.line == 3)
@@ -188,15 +188,15 @@ def test_run_program_sends_arcs_as_trajectories_and_pauses_for_the_user(
 
 def test_long_blended_runs_go_in_pieces() -> None:
     steps = parse_gcode("G21 G64 F600\n" + "".join(f"G1 X{i % 7}\n" for i in range(1, 1201)))
-    runs = machine_verbs._blended_runs(steps)
+    runs = blended_runs(steps)
     assert [len(r) for r in runs] == [500, 500, 200]
-    assert [len(r) for r in machine_verbs._blended_runs(steps, max_points=1000)] == [1000, 200]
+    assert [len(r) for r in blended_runs(steps, max_points=1000)] == [1000, 200]
 
 
 def test_pause_waits_for_enter_on_a_terminal_only(monkeypatch: pytest.MonkeyPatch,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     step = parse_gcode("G0 X1\nM0 (check the part)\n")[-1]
-    machine_verbs._pause_for_user(no_pause=True)(step)
+    pause_for_user(no_pause=True)(step)
     assert "not waiting (--no-pause)" in capsys.readouterr().out
 
     class _Stdin:
@@ -207,16 +207,16 @@ def test_pause_waits_for_enter_on_a_terminal_only(monkeypatch: pytest.MonkeyPatc
             return self.tty
 
     monkeypatch.setattr(sys, "stdin", _Stdin(False))
-    machine_verbs._pause_for_user(no_pause=False)(step)
+    pause_for_user(no_pause=False)(step)
     assert "not waiting (standard input is not a terminal)" in capsys.readouterr().out
     prompts: list[str] = []
     monkeypatch.setattr(sys, "stdin", _Stdin(True))
     monkeypatch.setattr("builtins.input", lambda prompt: prompts.append(prompt) or "")
-    machine_verbs._pause_for_user(no_pause=False)(step)
+    pause_for_user(no_pause=False)(step)
     assert prompts == ["line 2 (M0 (check the part)): program paused; press Enter to continue "]
 
 
 def test_controller_limits_come_from_the_controller_parameters() -> None:
-    limiter, watchdog = machine_verbs.controller_limits()
+    limiter, watchdog = controller_limits()
     assert (limiter.max_feed, limiter.default_feed, limiter.max_accel) == (0.2, 0.05, 1.0)
     assert limiter.blend_tolerance == 5e-4 and watchdog.halt_threshold == 0.03

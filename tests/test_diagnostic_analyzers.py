@@ -262,7 +262,7 @@ def test_watch_renders_the_aggregated_tree_beside_the_tables():
     from diagnostic_msgs.msg import DiagnosticStatus
     from rich.console import Console
 
-    from pkm_controller.cli.verb.machine_verbs import aggregated_tree, render_tables
+    from pkm_controller.cli.api.watch_tables import aggregated_tree, render_tables
 
     agg = Aggregator(project_config(), 0.0)
     slow = Status("pkm_plant: servo loop", WARN, "Frequency too low. 401.0 Hz")

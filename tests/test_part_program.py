@@ -220,10 +220,10 @@ def test_csv_rows_are_exact_stops() -> None:
 
 
 def test_run_groups_g64_moves_into_one_trajectory_up_to_the_first_exact_stop() -> None:
-    from pkm_controller.cli.verb.machine_verbs import _blended_runs
+    from pkm_controller.cli.api.program import blended_runs
 
     text = "G21 G90 F600\nG64\nG1 X10\nG1 Y10\nG61\nG1 X0\nG4 P0.5\nG64\nG1 Y0\nG1 X5\n"
-    runs = _blended_runs(parse_gcode(text, "runs.ngc"))
+    runs = blended_runs(parse_gcode(text, "runs.ngc"))
     # Lines 3-4 blend into line 6 (the first G61 move, which ends exactly); the dwell alone; then
     # the trailing G64 moves, the last of which ends the program exactly.
     assert [[s.line for s in run] for run in runs] == [[3, 4, 6], [7], [9, 10]]

@@ -1,7 +1,8 @@
 """Entry point of `./pkm`.
 
-Builds the argument parser from the verbs found in `cli/verb/` (one small class per verb, as in
-ros2cli) and maps errors to exit codes in one place.
+Builds the argument parser from the verbs found in `cli/verb/` (one small class per verb, one
+verb per module, as in ros2cli; their shared helpers are in `cli/api/`) and maps errors to the
+exit codes of `cli/api/exit_codes.py`, in one place.
 """
 
 from __future__ import annotations
@@ -11,19 +12,18 @@ import sys
 from collections.abc import Sequence
 
 from pkm_controller import errors
+from pkm_controller.cli.api.exit_codes import (
+    EXIT_BAG,
+    EXIT_CONFIG,
+    EXIT_INPUT,
+    EXIT_INTERRUPTED,
+    EXIT_NOT_OK,
+    EXIT_OK,
+    EXIT_ROS,
+    EXIT_TIMEOUT,
+    EXIT_USAGE,
+)
 from pkm_controller.cli.verb import Verb, discover_verbs
-
-# Exit codes, in one place. 1 means "the command ran and the outcome is not ok" (an unreachable
-# pose, a refused move); the others mean the command itself could not do its job.
-EXIT_OK = 0
-EXIT_NOT_OK = 1
-EXIT_USAGE = 2
-EXIT_CONFIG = 3
-EXIT_INPUT = 4
-EXIT_BAG = 5
-EXIT_ROS = 6
-EXIT_TIMEOUT = 7
-EXIT_INTERRUPTED = 130
 
 _ERROR_EXIT_CODES: list[tuple[type[BaseException], int]] = [
     (errors.ConfigError, EXIT_CONFIG),

@@ -1,0 +1,175 @@
+"""Streaming a part program to the machine (`./pkm run`, `./pkm demo`), and the controller limits
+a dry run estimates with.
+
+A move under G61 is one ToolSetpoint that must arrive before the next; a run of moves under G64,
+or an arc's segments, goes as one ToolTrajectory (its corners blended by the controller) of at
+most MAX_TRAJECTORY_POINTS; a dwell waits; a pause (M0/M1) asks the user or says why not.
+Poses are (x m, y m, beta rad), feeds m/s, times s.
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+import sys
+import time
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+from pkm_controller import errors
+from pkm_controller.part_program import ProgramStep
+from pkm_controller.safety import CommandStatus, WatchdogConfig
+from pkm_controller.trajectory import LimiterConfig
+
+if TYPE_CHECKING:
+    from pkm_controller.machine_client import MachineClient
+
+MAX_TRAJECTORY_POINTS = 500
+"""Most waypoints streamed as one ToolTrajectory: the controller checks every waypoint of a
+trajectory within one control period when it arrives, so a longer blended run is sent in pieces
+of this many (an exact stop between pieces)."""
+
+RAPID_FEED = 1e3
+"""Feed (m/s) sent for a rapid (G0): more than any feed, so that the controller clamps it to its
+maximum."""
+
+_REFUSED_WAYPOINT = re.compile(r"waypoint (\d+): ")
+"""How the controller's reason names the refused waypoint of a trajectory (controller_core's
+_accept_command): ControllerState has no field for it."""
+
+
+def blended_runs(steps: Sequence[ProgramStep],
+                 max_points: int = MAX_TRAJECTORY_POINTS) -> list[list[ProgramStep]]:
+    """Split a program into runs: a dwell or a pause alone; else moves up to and including the
+    first one that does not blend into the next (G61; an arc's inner points always blend), so that
+    each run of G64 moves (or of an arc's segments) is one trajectory of at most max_points."""
+    runs: list[list[ProgramStep]] = []
+    current: list[ProgramStep] = []
+    for step in steps:
+        if step.kind in ("dwell", "pause"):
+            if current:
+                runs.append(current)
+                current = []
+            runs.append([step])
+            continue
+        current.append(step)
+        if not step.blend or len(current) >= max_points:
+            runs.append(current)
+            current = []
+    if current:
+        runs.append(current)
+    return runs
+
+
+def _run_label(run: list[ProgramStep]) -> str:
+    """The program lines of a run, as the progress and the verdict name them."""
+    first, last = run[0], run[-1]
+    if first.line == last.line:
+        label = f"line {first.line} ({first.text.strip()})"
+        return label + (f" ({len(run)} arc segments)" if len(run) > 1 else "")
+    moves = 1 + sum(1 for a, b in itertools.pairwise(run) if a.line != b.line)
+    segments = f", {len(run)} points" if len(run) != moves else ""
+    return f"lines {first.line}-{last.line} (blended, {moves} moves{segments})"
+
+
+def _say_not_pausing(step: ProgramStep) -> None:
+    print(f"line {step.line} ({step.text.strip()}): program pause: not waiting", flush=True)
+
+
+def run_program(client: MachineClient, steps: list[ProgramStep], timeout_s: float, verbose: bool = True,
+                pause: Callable[[ProgramStep], None] = _say_not_pausing) -> tuple[int, str]:
+    """Stream a part program: a dwell waits; a pause (M0/M1) calls pause(step) (which waits for
+    the user, or says why not); a move under G61 is one setpoint that must arrive before the
+    next; a run of moves under G64, or an arc's segments, goes as one ToolTrajectory (its corners
+    blended by the controller) that must arrive. The timeout (s) does not count the time paused.
+    Returns (exit code, verdict)."""
+    t0 = time.monotonic()
+    paused_s = 0.0
+    runs = blended_runs(steps)
+    done = 0
+    for run in runs:
+        first, last = run[0], run[-1]
+        done += len(run)
+        label = _run_label(run)
+        if first.kind == "dwell":
+            if verbose:
+                print(f"[{done}/{len(steps)}] {label}: dwell {first.dwell_s:g} s", flush=True)
+            time.sleep(first.dwell_s)
+            continue
+        if first.kind == "pause":
+            t_pause = time.monotonic()
+            pause(first)
+            paused_s += time.monotonic() - t_pause
+            continue
+        remaining = timeout_s - (time.monotonic() - t0 - paused_s)
+        if remaining <= 0:
+            raise errors.CommandTimeout(f"program timeout of {timeout_s:g} s reached at {label}")
+        feeds = [RAPID_FEED if step.kind == "rapid" else step.feed for step in run]
+        if len(run) == 1:
+            stamp = client.send_setpoint(first.x, first.y, first.beta, feed=feeds[0])
+        else:
+            stamp = client.send_trajectory([(0.0, step.x, step.y, step.beta, feed)
+                                            for step, feed in zip(run, feeds, strict=True)])
+        result = client.wait_result(stamp, remaining)
+        if result.outcome == "timeout":
+            raise errors.CommandTimeout(f"{label}: no arrival within the timeout ({result.reason})")
+        if not result.ok:
+            where = label
+            match = _REFUSED_WAYPOINT.match(result.reason)
+            if match and len(run) > 1:  # name the program line of the refused waypoint
+                bad = run[int(match.group(1))]
+                where = f"line {bad.line} ({bad.text.strip()})"
+            return 1, f"{where}: {result.outcome}: {CommandStatus.label_of(result.status)}: {result.reason}"
+        if verbose:
+            print(f"[{done}/{len(steps)}] {label}: arrived ({last.x:.4f}, {last.y:.4f}, {last.beta:.4f}) "
+                  f"in {result.elapsed_s:.2f} s", flush=True)
+    return 0, f"program done: {len(steps)} steps in {time.monotonic() - t0:.1f} s"
+
+
+def start_pose(client: MachineClient) -> tuple[float, float, float]:
+    """The controller's current reference (x m, y m, beta rad): where a program starts from."""
+    state = client.get("state")
+    return (float(state.reference_tool[0]), float(state.reference_tool[1]), float(state.reference_tool[2]))
+
+
+def pause_for_user(no_pause: bool) -> Callable[[ProgramStep], None]:
+    """The pause of M0/M1 in `./pkm run`: wait for Enter on a terminal; else (no_pause, or standard
+    input not a terminal) say why not and go on."""
+    def pause(step: ProgramStep) -> None:
+        where = f"line {step.line} ({step.text.strip()})"
+        if no_pause or not sys.stdin.isatty():
+            why = "--no-pause" if no_pause else "standard input is not a terminal"
+            print(f"{where}: program pause: not waiting ({why})", flush=True)
+            return
+        try:
+            input(f"{where}: program paused; press Enter to continue ")
+        except EOFError:
+            print(f"{where}: program pause: end of input, going on", flush=True)
+    return pause
+
+
+def controller_limits() -> tuple[LimiterConfig, WatchdogConfig]:
+    """(trajectory.LimiterConfig, safety.WatchdogConfig) of the controller's parameter file
+    (config/controller.yaml; the defaults for what it does not give): the limits a dry run
+    estimates with and the thresholds the controller checks setpoints against."""
+    import yaml
+
+    from pkm_controller.machine import default_machine_path
+
+    path = default_machine_path().parent / "controller.yaml"
+    params: dict[str, Any] = {}
+    if path.is_file():
+        try:
+            data = yaml.safe_load(path.read_text(encoding="utf-8"))
+            params = dict(data["pkm_controller"]["ros__parameters"])
+        except (OSError, yaml.YAMLError, KeyError, TypeError) as error:
+            raise errors.ConfigError(f"{path}: cannot read the controller parameters: {error}") from None
+    limiter_keys = ("max_feed", "default_feed", "max_accel", "max_beta_rate", "max_beta_accel",
+                    "blend_tolerance")
+    watchdog_keys = ("decelerate_threshold", "halt_threshold", "leaving_multiplier")
+    try:
+        limiter = LimiterConfig(**{k: float(params[k]) for k in limiter_keys if k in params})
+        watchdog = WatchdogConfig(**{k: float(params[k]) for k in watchdog_keys if k in params})
+    except (TypeError, ValueError) as error:
+        raise errors.ConfigError(f"{path}: {error}") from None
+    return limiter, watchdog

@@ -1,0 +1,101 @@
+"""`./pkm run FILE`: stream a part program (CSV or LinuxCNC G-code) to the machine, or with
+`--dry-run` parse, expand and check it without a machine and without ROS."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from pkm_controller import errors
+from pkm_controller.cli.api.exit_codes import EXIT_INPUT, EXIT_USAGE
+from pkm_controller.cli.verb import Verb
+
+DEFAULT_CHORD_TOLERANCE_MM = 0.01
+"""Default of `run --chord-tolerance-mm` (part_program.DEFAULT_CHORD_TOLERANCE, in mm)."""
+
+
+class RunVerb(Verb):
+    name = "run"
+    help = "stream a part program (CSV of waypoints or LinuxCNC G-code) to the machine, or check it"
+    description = ("Stream a part program to the machine: every point of the expanded path is checked "
+                   "(useful workspace, beta range, margins) before motion starts. With --dry-run, "
+                   "parse, expand and check it without a machine and report lines, moves, path "
+                   "length, bounding box, estimated duration, words without effect and the first "
+                   "error (exit 0: it can run, 4: it cannot).")
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("file", help="part program: .csv, .ngc, .gcode, .nc, .tap")
+        parser.add_argument("--timeout", type=float, default=300.0,
+                            help="seconds for the whole program (pauses not counted)")
+        parser.add_argument("--dry-run", action="store_true",
+                            help="parse, expand and check the program without a machine (no ROS)")
+        parser.add_argument("--json", action="store_true", help="with --dry-run: one JSON object")
+        parser.add_argument("--ignore-z", action="store_true",
+                            help="accept Z words (2D contour programs): Z-only moves are skipped")
+        parser.add_argument("--chord-tolerance-mm", type=float, default=DEFAULT_CHORD_TOLERANCE_MM,
+                            help="largest distance between an arc and its segments, mm")
+        parser.add_argument("--machine", default="",
+                            help="machine file the controller runs (default config/machine.yaml): "
+                                 "workspace, beta range, thresholds, work offsets")
+        parser.add_argument("--start", nargs=3, type=float, metavar=("X", "Y", "BETA"),
+                            help="with --dry-run: start pose, m m rad (default: the centre of the "
+                                 "useful workspace, beta 0, where the simulated machine starts)")
+        parser.add_argument("--no-pause", action="store_true", help="do not wait for the user at M0/M1")
+        parser.add_argument("--no-block-delete", action="store_true",
+                            help="run lines that start with '/' (block delete off)")
+
+    def main(self, args: argparse.Namespace) -> int:
+        from pkm_controller import program_check
+        from pkm_controller.cli.api.client import connect, wait_for_machine
+        from pkm_controller.cli.api.program import controller_limits, pause_for_user, run_program, start_pose
+        from pkm_controller.machine import load_machine, load_work_offsets
+        from pkm_controller.part_program import GcodeOptions, read_part_program
+
+        if args.json and not args.dry_run:
+            print("pkm run: error: --json needs --dry-run", file=sys.stderr)
+            return EXIT_USAGE
+        if not Path(args.file).is_file():
+            raise errors.InputError(f"{args.file}: no such file")
+        machine_file = args.machine or None
+        geometry = load_machine(machine_file)
+        options = GcodeOptions(ignore_z=args.ignore_z, chord_tolerance=args.chord_tolerance_mm * 1e-3,
+                               block_delete=not args.no_block_delete,
+                               work_offsets=load_work_offsets(machine_file))
+        limiter, watchdog = controller_limits()
+        if args.dry_run:
+            ws = geometry.workspace
+            start = (tuple(args.start) if args.start is not None
+                     else (ws.center[0], ws.center[1], 0.0) if ws is not None else (0.0, 0.0, 0.0))
+            program = read_part_program(args.file, start, options)
+            report = program_check.dry_run(program, geometry, watchdog, limiter, start)
+            print(json.dumps(report.as_json()) if args.json else program_check.format_report(report))
+            return 0 if report.ok else EXIT_INPUT
+        # Parse once before touching ROS, so that a bad line is reported at once (naming it);
+        # the second parse below starts from the machine's actual pose.
+        first = read_part_program(args.file, (0.0, 0.0, 0.0), options)
+        if first.error is not None:
+            raise first.error
+        client = connect("pkm_run", streams=("state",))
+        try:
+            wait_for_machine(client, 10.0)
+            program = read_part_program(args.file, start_pose(client), options)
+            if program.error is not None:
+                raise program.error
+            steps = list(program.steps)
+            refusal = program_check.check_path(steps, geometry, watchdog)
+            if refusal is not None:
+                print(f"line {refusal.step.line} ({refusal.step.text.strip()}): refused before motion: "
+                      f"{refusal.message}")
+                return 1
+            for word in program.ignored:
+                print(f"accepted without effect: {word.word}: {word.reason} "
+                      f"(first on line {word.first_line}, {word.count}x)")
+            for note in program.notes:
+                print(f"note: {note}")
+            code, verdict = run_program(client, steps, args.timeout, pause=pause_for_user(args.no_pause))
+            print(verdict)
+            return code
+        finally:
+            client.close()
