@@ -1,9 +1,11 @@
-"""The verbs of `./pkm`: one small class per verb, one module per verb (or verb group).
+"""The verbs of `./pkm`: one small class per verb, one module per verb (as ros2cli's ros2topic),
+named after it (`up.py`, `bag_info.py` for "bag info"); what several verbs share is in `cli/api/`.
 
-A module in this package defines subclasses of `Verb`; `discover_verbs` imports every module and
+A module in this package defines a subclass of `Verb`; `discover_verbs` imports every module and
 instantiates every subclass that has a `name`. A two-word name ("design workspace") makes a verb
-of a group. Modules import only light things at the top; heavy imports (rclpy, matplotlib) go
-inside `main`, so that `./pkm --help` stays fast and works without ROS.
+of a group. Modules import only light things at the top; heavy imports (rclpy, numpy, matplotlib,
+and the `cli/api/` modules that import them) go inside `main`, so that `./pkm --help` stays fast
+and works without ROS.
 """
 
 from __future__ import annotations

@@ -1,7 +1,6 @@
-"""`./pkm record [TOPICS...]` and `./pkm replay BAG`: record and replay a running system.
+"""`./pkm replay BAG`: republish a bag with its recorded timing and QoS, like `ros2 bag play`.
 
-Both run their node in this process (the recorder and player nodes of `nodes/`), so Ctrl-C
-finalises the bag or stops the playback.
+The player node of `nodes/player_node.py` runs in this process, so Ctrl-C stops the playback.
 """
 
 from __future__ import annotations
@@ -10,54 +9,8 @@ import argparse
 from pathlib import Path
 
 from pkm_controller import errors
+from pkm_controller.cli.api.ros_arguments import ros_string_list
 from pkm_controller.cli.verb import Verb
-
-
-def _ros_list(values: list[str]) -> str:
-    """A ROS parameter string array literal (YAML flow, single-quoted): ['a','b:=c']."""
-    for value in values:
-        if "'" in value:
-            raise errors.InputError(f"{value!r}: a topic name cannot contain a quote")
-    return "[" + ",".join(f"'{v}'" for v in values) + "]"
-
-
-class RecordVerb(Verb):
-    name = "record"
-    help = "record topics of a running system into bags/<UTC time>_<name>.mcap (Ctrl-C stops)"
-    description = ("Record raw CDR into a rosbag2-compatible MCAP bag. Without TOPICS: the "
-                   "machine's topics; with --all: every topic. Topics that appear later are picked up.")
-
-    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        parser.add_argument("topics", nargs="*", help="topics to record (default: the machine's topics)")
-        parser.add_argument("-a", "--all", action="store_true", help="record every topic of the graph")
-        parser.add_argument("-o", "--output", default="",
-                            help="bag file (default: bags/<UTC time>_<name>.mcap)")
-        parser.add_argument("-n", "--name", default="record", help="run name in the default file name")
-        parser.add_argument("--flush-period", type=float, default=0.2,
-                            help="flush + fsync period, s (bounds what a crash loses)")
-        parser.add_argument("--duration", type=float, default=0.0,
-                            help="stop after this many seconds (0: until Ctrl-C)")
-
-    def main(self, args: argparse.Namespace) -> int:
-        if args.all and args.topics:
-            raise errors.InputError("give either TOPICS or --all, not both")
-        if args.flush_period <= 0:
-            raise errors.InputError(f"--flush-period must be > 0 s, got {args.flush_period}")
-        try:
-            import rclpy  # noqa: F401
-        except ImportError as error:
-            raise errors.RosEnvironmentError(f"rclpy is not importable: {error}") from error
-        from pkm_controller.nodes import recorder_node
-
-        params = ["-p", f"run_name:={args.name}", "-p", f"flush_period_s:={args.flush_period}"]
-        if args.output:
-            params += ["-p", f"output_path:={Path(args.output).resolve()}"]
-        if args.all:
-            params += ["-p", "topics:=['*']"]
-        elif args.topics:
-            params += ["-p", f"topics:={_ros_list(args.topics)}"]
-        return recorder_node.main(["pkm_record", "--ros-args", *params], duration_s=args.duration,
-                                 raise_errors=True)
 
 
 class ReplayVerb(Verb):
@@ -104,7 +57,7 @@ class ReplayVerb(Verb):
                   "-p", f"wait_for_subscribers_s:={float(args.wait_subscribers)}",
                   "-p", f"min_subscribers:={int(args.min_subscribers)}"]
         if args.topics:
-            params += ["-p", f"topics:={_ros_list(args.topics)}"]
+            params += ["-p", f"topics:={ros_string_list(args.topics)}"]
         if args.remap:
-            params += ["-p", f"remap:={_ros_list(args.remap)}"]
+            params += ["-p", f"remap:={ros_string_list(args.remap)}"]
         return player_node.main(["pkm_replay", "--ros-args", *params], raise_errors=True)

@@ -1,4 +1,5 @@
-"""`./pkm ik X Y BETA` and `./pkm fk RHO1 RHO2 RHO3`: kinematics of one pose, with every margin.
+"""What `./pkm ik` and `./pkm fk` share: the options, the number check, and the report of one pose
+(pose, joints, status, reason and every margin, as a table or one JSON object).
 
 Metres and radians (`--deg`: beta in degrees on input and in the text output; the JSON always
 carries radians, like every other interface of the machine).
@@ -12,10 +13,10 @@ import math
 from typing import Any
 
 from pkm_controller import errors
-from pkm_controller.cli.verb import Verb
 
 
-def _number(text: str, name: str) -> float:
+def parse_number(text: str, name: str) -> float:
+    """A number given on the command line; InputError naming the argument when it is not one."""
     try:
         return float(text)
     except ValueError:
@@ -28,7 +29,8 @@ def _json_number(value: float | None) -> float | None:
     return value if value is not None and math.isfinite(value) else None
 
 
-def _add_common(parser: argparse.ArgumentParser) -> None:
+def add_pose_report_options(parser: argparse.ArgumentParser) -> None:
+    """--machine, --json and --deg, as ik and fk take them."""
     parser.add_argument("--machine", metavar="FILE", default=None,
                         help="machine file (YAML); default: the package's config/machine.yaml")
     parser.add_argument("--json", action="store_true",
@@ -37,9 +39,12 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
                         help="beta in degrees (input and text output; JSON stays in radians)")
 
 
-def _report(geometry: Any, pose: tuple[float, float, float] | None,
-            joints: tuple[float, float, float] | None, status: Any, reason: str, margins: Any,
-            args: argparse.Namespace) -> int:
+def print_kinematics_report(geometry: Any, pose: tuple[float, float, float] | None,
+                            joints: tuple[float, float, float] | None, status: Any, reason: str, margins: Any,
+                            args: argparse.Namespace) -> int:
+    """Print the result of ik or fk (pose m, m, rad; joints m; status, reason; every margin with
+    its unit, bound and whether it is inside) as a table, or as one JSON object with --json.
+    Returns 0 when the status is ok, else 1."""
     from pkm_controller.kinematics import MARGIN_INFO, MARGIN_NAMES, margin_bounds
     from pkm_controller.machine import machine_parameters
 
@@ -96,54 +101,8 @@ def _report(geometry: Any, pose: tuple[float, float, float] | None,
     return 0 if status.value == "ok" else 1
 
 
-def _geometry(args: argparse.Namespace) -> Any:
+def load_geometry(args: argparse.Namespace) -> Any:
+    """The Geometry of --machine (the package's machine file by default)."""
     from pkm_controller.machine import load_machine
 
     return load_machine(args.machine)
-
-
-class IkVerb(Verb):
-    name = "ik"
-    help = "inverse kinematics of one pose (x, y in m, beta in rad) with every margin"
-    description = ("Joints (rho1, rho2, rho3) of the pose (X, Y, BETA) in metres and radians, "
-                   "with status, reason and every singularity margin. Exit 1 when not ok.")
-
-    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        parser.add_argument("x", metavar="X", help="x of the tool centre point, m")
-        parser.add_argument("y", metavar="Y", help="y of the tool centre point, m")
-        parser.add_argument("beta", metavar="BETA", help="tool rotation about j, rad (--deg: deg)")
-        _add_common(parser)
-
-    def main(self, args: argparse.Namespace) -> int:
-        from pkm_controller.kinematics import inverse_kinematics
-
-        x = _number(args.x, "X")
-        y = _number(args.y, "Y")
-        beta = _number(args.beta, "BETA")
-        if args.deg:
-            beta = math.radians(beta)
-        geometry = _geometry(args)
-        result = inverse_kinematics(geometry, x, y, beta)
-        return _report(geometry, (x, y, beta), result.joints, result.status, result.reason,
-                       result.margins, args)
-
-
-class FkVerb(Verb):
-    name = "fk"
-    help = "direct kinematics of one joint vector (m) with every margin"
-    description = ("Pose (x, y, beta) of the joints (RHO1, RHO2, RHO3) in metres, with status, "
-                   "reason and every singularity margin. Exit 1 when not ok.")
-
-    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
-        for i in (1, 2, 3):
-            parser.add_argument(f"rho{i}", metavar=f"RHO{i}", help=f"position of actuator {i}, m")
-        _add_common(parser)
-
-    def main(self, args: argparse.Namespace) -> int:
-        from pkm_controller.kinematics import direct_kinematics
-
-        joints = (_number(args.rho1, "RHO1"), _number(args.rho2, "RHO2"), _number(args.rho3, "RHO3"))
-        geometry = _geometry(args)
-        result = direct_kinematics(geometry, *joints)
-        return _report(geometry, result.pose, joints, result.status, result.reason,
-                       result.margins, args)
