@@ -220,3 +220,20 @@ def test_controller_limits_come_from_the_controller_parameters() -> None:
     limiter, watchdog = controller_limits()
     assert (limiter.max_feed, limiter.default_feed, limiter.max_accel) == (0.2, 0.05, 1.0)
     assert limiter.blend_tolerance == 5e-4 and watchdog.halt_threshold == 0.03
+
+
+def test_a_refused_waypoint_is_reported_with_its_program_line(capsys: pytest.CaptureFixture[str]) -> None:
+    # The controller names the refused waypoint of a trajectory in its reason ("waypoint N: ...",
+    # tests/test_controller_core.py pins that); the runner turns N into the program line.
+    steps = parse_gcode("G21 G90 G64 F600\nG1 X10\nG1 X20\nG1 X30\n")
+
+    @dataclass
+    class _RefusingClient(_FakeClient):
+        def wait_result(self, stamp: int, timeout_s: float) -> _Result:
+            return _Result(outcome="refused", ok=False, status=4,
+                           reason="waypoint 1: (0.02, 0, 0) is outside the useful workspace")
+
+    code, verdict = run_program(_RefusingClient(), steps, 60.0, verbose=False)
+    assert code == 1
+    assert verdict == ("line 3 (G1 X20): refused: REFUSED_OUTSIDE_WORKSPACE: "
+                       "waypoint 1: (0.02, 0, 0) is outside the useful workspace")
