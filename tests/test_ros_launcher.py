@@ -140,3 +140,20 @@ def test_realtime_priority_reaches_the_machine_nodes_only():
         assert "realtime_priority:=0" in ros_args(node, LaunchOptions(realtime_priority=0))
         assert not any("realtime_priority" in a for a in ros_args(node, LaunchOptions()))
     assert not any("realtime_priority" in a for a in ros_args("recorder", LaunchOptions(realtime_priority=7)))
+
+
+def test_single_process_puts_every_override_after_every_parameter_file():
+    # A parameter file read after a `-p` override sets the value back: `--rate` must win.
+    from pkm_controller.launcher import Launcher, LaunchOptions
+
+    class Recording(Launcher):
+        def _spawn(self, name, argv, nodes):
+            self.argv_of = {**getattr(self, "argv_of", {}), name: argv}
+
+    launcher = Recording(LaunchOptions(single_process=True, rate_hz=1000.0, record=False))
+    launcher.start()
+    argv = launcher.argv_of["machine"]
+    files = [i for i, a in enumerate(argv) if a == "--params-file"]
+    overrides = [i for i, a in enumerate(argv) if a == "-p"]
+    assert len(files) == 3 and overrides and max(files) < min(overrides)
+    assert "publish_rate_hz:=1000.0" in argv and "control_rate_hz:=1000.0" in argv

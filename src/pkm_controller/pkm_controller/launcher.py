@@ -165,11 +165,15 @@ class Launcher:
         machine_nodes = [n for n in ("controller", "watchdog", "plant") if n in selected]
         if self.options.single_process and machine_nodes:
             argv = [python, "-m", "pkm_controller.launcher", "--single-process", *machine_nodes, "--"]
-            args: list[str] = []
+            files: list[str] = []
+            overrides: list[str] = []
             for node in machine_nodes:
                 node_args = ros_args(node, self.options)[3:]  # no __node remap in one process
-                args += node_args
-            argv += ["--ros-args", *[a for a in args if a != "--ros-args"]]
+                for flag, value in zip(node_args[::2], node_args[1:][::2], strict=True):
+                    (files if flag == "--params-file" else overrides).extend((flag, value))
+            # Every file first: a parameter file read after a `-p` override sets the value back
+            # (measured: plant.yaml after `-p publish_rate_hz:=1000` kept 500 Hz).
+            argv += ["--ros-args", *files, *overrides]
             self._spawn("machine", argv, tuple(NODE_NAMES[n] for n in machine_nodes))
         else:
             for node in machine_nodes:
