@@ -47,6 +47,15 @@ from pkm_controller.errors import ConfigError
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int8]
 
+JOINT_NAMES: tuple[str, str, str] = ("rho1", "rho2", "rho3")
+"""The three prismatic actuators, in the joint order of every joint vector of the project (m);
+the names of the joints on every topic (`topics.JOINT_NAMES` is this tuple)."""
+
+Vec3 = tuple[float, float, float]
+"""Three floats in one of the machine's two orders: a pose (x m, y m, beta rad) or its rate, or a
+joint vector (rho1, rho2, rho3: positions m, velocities m/s, efforts N, following errors m).
+The one alias of the project for both; the field or argument name says which it is."""
+
 
 # --------------------------------------------------------------------------------------------
 # Status
@@ -161,6 +170,15 @@ class JointLimits:
             raise ConfigError(f"JointLimits.axes = {self.axes!r}: need three AxisLimits")
 
 
+EDGE_TOLERANCE = 1e-9
+"""Points within this distance (m, or rad for beta) of the useful workspace square's edge or of
+the beta range's ends count as inside (`Workspace.contains`, `safety.check_pose`), so that a
+program that visits the exact corners is not refused by rounding. Absolute, not relative to the
+side: the same number serves beta in rad, and 1 nm is far above the rounding of a coordinate of
+order 1 m (1e-16 m, a few more after a mm-to-m conversion or a work offset) and far below the
+encoder's resolution (1 um)."""
+
+
 @dataclass(frozen=True, slots=True)
 class Workspace:
     """The useful-workspace square: centre (m), side (m), direction of one side from e1 (rad)."""
@@ -175,16 +193,19 @@ class Workspace:
         if not self.side > 0.0:
             raise ConfigError(f"Workspace.side = {self.side!r}: must be > 0")
 
+    def coordinates(self, x: float, y: float) -> tuple[float, float]:
+        """(u, v): the point (x, y) (m) in the square's own frame (m), origin at its centre, u
+        along the side at `angle` from e1. Inside the square iff |u|, |v| <= side / 2."""
+        dx, dy = x - self.center[0], y - self.center[1]
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        return c * dx + s * dy, -s * dx + c * dy
+
     def contains(self, x: float, y: float) -> bool:
-        """True when the point (x, y) (m) is inside the square or on its boundary."""
-        dx = x - self.center[0]
-        dy = y - self.center[1]
-        c = math.cos(self.angle)
-        s = math.sin(self.angle)
-        half = 0.5 * self.side
-        # Tiny slack so that corners computed by `corners()` count as inside.
-        slack = 1e-12 * max(1.0, self.side)
-        return abs(dx * c + dy * s) <= half + slack and abs(-dx * s + dy * c) <= half + slack
+        """True when the point (x, y) (m) is inside the square or on its boundary (within
+        `EDGE_TOLERANCE`, so that the corners computed by `corners()` count as inside)."""
+        u, v = self.coordinates(x, y)
+        bound = 0.5 * self.side + EDGE_TOLERANCE
+        return abs(u) <= bound and abs(v) <= bound
 
     def corners(self) -> tuple[tuple[float, float], ...]:
         """The four corners (m), counter-clockwise."""
@@ -329,7 +350,7 @@ class IKResult:
 
     status: Status
     reason: str
-    joints: tuple[float, float, float] | None
+    joints: Vec3 | None
     margins: Margins | None
 
     @property
@@ -343,7 +364,7 @@ class FKResult:
 
     status: Status
     reason: str
-    pose: tuple[float, float, float] | None
+    pose: Vec3 | None
     margins: Margins | None
 
     @property
@@ -389,12 +410,12 @@ def _singular_reasons(m: Margins, tol: float) -> list[str]:
     return reasons
 
 
-def _limit_reasons(geometry: Geometry, joints: tuple[float, float, float]) -> list[str]:
+def _limit_reasons(geometry: Geometry, joints: Vec3) -> list[str]:
     limits = geometry.joint_limits
     if limits is None:
         return []
     reasons = []
-    for name, value, axis in zip(("rho1", "rho2", "rho3"), joints, limits.axes, strict=True):
+    for name, value, axis in zip(JOINT_NAMES, joints, limits.axes, strict=True):
         if not axis.lower <= value <= axis.upper:
             reasons.append(f"{name} = {value:.6g} m outside its travel "
                            f"[{axis.lower:.6g}, {axis.upper:.6g}] m")
@@ -421,7 +442,7 @@ def _leg3_height2(L1: float, L2: float, d_j: float, d_n: float, beta: float
 
 
 def _ik_core(geometry: Geometry, x: float, y: float, beta: float
-             ) -> tuple[Status, str, tuple[float, float, float] | None, Margins | None]:
+             ) -> tuple[Status, str, Vec3 | None, Margins | None]:
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(beta)):
         return (Status.NON_FINITE, f"non-finite pose (x, y, beta) = ({x}, {y}, {beta})", None, None)
     L = geometry.L
@@ -777,7 +798,7 @@ def _ik_vec(geometry: Geometry, x: FloatArray, y: FloatArray, beta: FloatArray) 
 # Poses per block of the vectorised IK: the ~40 temporaries of a block of 32k float64 stay in
 # the CPU caches; over 1e6 poses this is about twice as fast as one pass over whole arrays.
 _CHUNK = 32768
-_IK_FIELDS = ("rho1", "rho2", "rho3")
+_IK_FIELDS = JOINT_NAMES  # IKArrays' joint fields are named after the joints
 
 
 def inverse_kinematics_vec(geometry: Geometry, x: npt.ArrayLike, y: npt.ArrayLike,

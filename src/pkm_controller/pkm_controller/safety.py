@@ -27,7 +27,16 @@ import numpy as np
 import numpy.typing as npt
 
 from pkm_controller import errors
-from pkm_controller.kinematics import Geometry, Margins, Status, Thresholds, inverse_kinematics
+from pkm_controller.kinematics import (
+    EDGE_TOLERANCE,
+    JOINT_NAMES,
+    Geometry,
+    Margins,
+    Status,
+    Thresholds,
+    Vec3,
+    inverse_kinematics,
+)
 
 
 class WatchdogStatus(enum.IntEnum):
@@ -188,7 +197,7 @@ class Verdict:
 
     status: CommandStatus
     reason: str
-    joints: tuple[float, float, float] | None = None
+    joints: Vec3 | None = None
     margin: float | None = None
     binding: str = ""
 
@@ -204,14 +213,7 @@ def workspace_coordinates(geometry: Geometry, x: float, y: float) -> tuple[float
     ws = geometry.workspace
     if ws is None:
         raise errors.ConfigError(f"machine '{geometry.name}' has no useful workspace square")
-    dx, dy = x - ws.center[0], y - ws.center[1]
-    c, s = math.cos(ws.angle), math.sin(ws.angle)
-    return c * dx + s * dy, -s * dx + c * dy
-
-
-# Points within this distance (m, rad) of the square's edge or the beta range's ends count as
-# inside, so that a program that visits the exact corners is not refused by rounding.
-_EDGE_TOLERANCE = 1e-9
+    return ws.coordinates(x, y)
 
 
 def check_pose(geometry: Geometry, x: float, y: float, beta: float, watchdog: WatchdogConfig) -> Verdict:
@@ -231,7 +233,7 @@ def check_pose(geometry: Geometry, x: float, y: float, beta: float, watchdog: Wa
     if ws is not None:
         u, v = workspace_coordinates(geometry, x, y)
         half = 0.5 * ws.side
-        if abs(u) > half + _EDGE_TOLERANCE or abs(v) > half + _EDGE_TOLERANCE:
+        if abs(u) > half + EDGE_TOLERANCE or abs(v) > half + EDGE_TOLERANCE:
             # Name the coordinate that is further out of the square's frame.
             which = "x" if abs(x - ws.center[0]) >= abs(y - ws.center[1]) else "y"
             value = x if which == "x" else y
@@ -242,7 +244,7 @@ def check_pose(geometry: Geometry, x: float, y: float, beta: float, watchdog: Wa
                 f"{math.degrees(ws.angle):.3g} deg): the point ({x:.4g}, {y:.4g}) m is "
                 f"{max(abs(u), abs(v)) - half:.4g} m beyond its edge")
     beta_lo, beta_hi = geometry.beta_range
-    if not beta_lo - _EDGE_TOLERANCE <= beta <= beta_hi + _EDGE_TOLERANCE:
+    if not beta_lo - EDGE_TOLERANCE <= beta <= beta_hi + EDGE_TOLERANCE:
         return Verdict(
             CommandStatus.REFUSED_OUTSIDE_WORKSPACE,
             f"beta = {beta:.4g} rad ({math.degrees(beta):.3g} deg) is outside the beta range "
@@ -258,7 +260,7 @@ def check_pose(geometry: Geometry, x: float, y: float, beta: float, watchdog: Wa
         return Verdict(CommandStatus.REFUSED_UNREACHABLE, f"pose is unreachable: {ik.reason}")
     joints = (float(ik.joints[0]), float(ik.joints[1]), float(ik.joints[2]))
     limits = geometry.joint_limits.axes if geometry.joint_limits is not None else ()
-    for name, rho, axis in zip(("rho1", "rho2", "rho3"), joints, limits, strict=False):
+    for name, rho, axis in zip(JOINT_NAMES, joints, limits, strict=False):
         if not axis.lower <= rho <= axis.upper:
             return Verdict(
                 CommandStatus.REFUSED_JOINT_LIMIT,
