@@ -20,7 +20,6 @@ environment needed); the bag may be unindexed (a linear scan is used).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -129,10 +128,8 @@ def _workspace_corners(machine_file: str | None) -> list[tuple[float, float]] | 
         return None
     if workspace is None:
         return None
-    c, s, h = math.cos(workspace.angle), math.sin(workspace.angle), workspace.side / 2
-    cx, cy = workspace.center
-    square = ((-h, -h), (h, -h), (h, h), (-h, h), (-h, -h))
-    return [(cx + u * c - v * s, cy + u * s + v * c) for u, v in square]
+    corners = list(workspace.corners())
+    return [*corners, corners[0]]  # closed outline
 
 
 def _mark_events(axes: Any, events: list[tuple[float, str]]) -> None:
