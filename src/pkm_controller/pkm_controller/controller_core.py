@@ -34,7 +34,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from pkm_controller import errors
-from pkm_controller.kinematics import Geometry, Status, direct_kinematics, margins
+from pkm_controller.kinematics import JOINT_NAMES, Geometry, Status, Vec3, direct_kinematics, margins
 from pkm_controller.safety import (
     CommandStatus,
     HysteresisMonitor,
@@ -45,11 +45,6 @@ from pkm_controller.safety import (
     combined_margin,
 )
 from pkm_controller.trajectory import CartesianLimiter, LimiterConfig, LimiterStep, Waypoint
-
-Vec3 = tuple[float, float, float]
-
-JOINT_NAMES: tuple[str, str, str] = ("rho1", "rho2", "rho3")
-"""Joint order of every joint vector here (the prismatic actuators, m)."""
 
 MIN_SCALE = 0.02
 """A velocity scale below this counts as a halt: the watchdog's scale falls linearly to 0 at the

@@ -23,9 +23,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pkm_controller import cdr, controller_core, topics
 from pkm_controller.bag.qos import QosProfileData
-
-Pose = tuple[float, float, float]
-Triple = tuple[float, float, float]
+from pkm_controller.kinematics import Vec3
 
 CONTROL_INPUT_QOS = topics.QosSpec(
     True, 5, False,
@@ -95,7 +93,7 @@ def same_stamp(a: TimeMsg, b: TimeMsg) -> bool:
 
 # --- tool space -------------------------------------------------------------------------------
 
-def setpoint_pose(msg: object) -> Pose:
+def setpoint_pose(msg: object) -> Vec3:
     """(x, y, beta) of a pkm_interfaces/ToolSetpoint or ToolWaypoint (m, m, rad)."""
     return (float(msg.x), float(msg.y), float(msg.beta))
 
@@ -128,7 +126,7 @@ def make_trajectory(waypoints: Sequence[tuple[float, float, float, float, float]
     return msg
 
 
-def pose_stamped(pose: Pose, psi: float, stamp: TimeMsg, frame_id: str = topics.BASE_FRAME) -> PoseStamped:
+def pose_stamped(pose: Vec3, psi: float, stamp: TimeMsg, frame_id: str = topics.BASE_FRAME) -> PoseStamped:
     """geometry_msgs/PoseStamped of a tool pose: position (x, y, 0) m, orientation = rotation by
     beta (rad) about j = (cos psi, sin psi, 0), as a unit quaternion."""
     x, y, beta = pose
@@ -145,7 +143,7 @@ def pose_stamped(pose: Pose, psi: float, stamp: TimeMsg, frame_id: str = topics.
     return msg
 
 
-def pose_from_pose_stamped(msg: PoseStamped, psi: float) -> Pose:
+def pose_from_pose_stamped(msg: PoseStamped, psi: float) -> Vec3:
     """Inverse of pose_stamped: (x, y, beta) with beta the signed angle about j (rad)."""
     q = msg.pose.orientation
     along_j = q.x * math.cos(psi) + q.y * math.sin(psi)
@@ -166,18 +164,18 @@ def joint_state(stamp: TimeMsg, positions: Sequence[float], velocities: Sequence
     return msg
 
 
-def joint_positions(msg: JointState) -> Triple | None:
+def joint_positions(msg: JointState) -> Vec3 | None:
     """(rho1, rho2, rho3) in metres from a JointState in any joint order; None when a joint is
     missing or a value is not finite (lost feedback)."""
     return _by_name(msg.name, msg.position)
 
 
-def joint_velocities(msg: JointState) -> Triple | None:
+def joint_velocities(msg: JointState) -> Vec3 | None:
     """(rho1_dot, rho2_dot, rho3_dot) in m/s, or None when missing or not finite."""
     return _by_name(msg.name, msg.velocity)
 
 
-def _by_name(names: Sequence[str], values: Sequence[float]) -> Triple | None:
+def _by_name(names: Sequence[str], values: Sequence[float]) -> Vec3 | None:
     if len(values) != len(names):
         return None
     lookup = dict(zip(names, values, strict=True))
@@ -207,7 +205,7 @@ def joint_command(stamp: TimeMsg, positions: Sequence[float], velocities: Sequen
     return msg
 
 
-def command_point(msg: JointTrajectory) -> tuple[Triple, Triple] | None:
+def command_point(msg: JointTrajectory) -> tuple[Vec3, Vec3] | None:
     """(positions m, velocities m/s) of the first point of a JointTrajectory, reordered to
     rho1..rho3; None when the message is unusable (missing joints, no point, non-finite)."""
     if not msg.points:
@@ -226,7 +224,7 @@ def command_point(msg: JointTrajectory) -> tuple[Triple, Triple] | None:
 
 # --- margins ----------------------------------------------------------------------------------
 
-def margins_message(*, stamp: TimeMsg, source: str, pose: Pose, margins: object | None,
+def margins_message(*, stamp: TimeMsg, source: str, pose: Vec3, margins: object | None,
                     margin: float, binding: str, thresholds: object, watchdog: object,
                     velocity_scale: float, status: int, reason: str) -> object:
     """A pkm_interfaces/SingularityMargins from kinematics.Margins (or None: fields NaN),
@@ -266,7 +264,7 @@ def diagnostic_level(msg_level: object) -> int:
 
 # --- CDR bytes of the hot path (raw subscriptions and publishers) -----------------------------
 
-def _positions_by_name(names: Sequence[str], values: Sequence[float]) -> Triple | None:
+def _positions_by_name(names: Sequence[str], values: Sequence[float]) -> Vec3 | None:
     if len(names) == 3 and tuple(names) == topics.JOINT_NAMES:  # the usual order: no lookup
         out = (float(values[0]), float(values[1]), float(values[2])) if len(values) == 3 else None
         if out is not None and math.isfinite(out[0] + out[1] + out[2]):
@@ -318,7 +316,7 @@ def watchdog_verdict_from_cdr(data: bytes) -> controller_core.WatchdogVerdict | 
     return controller_core.WatchdogVerdict(int(msg.status), float(msg.velocity_scale), msg.reason)
 
 
-def commanded_pose_from_cdr(data: bytes) -> tuple[int, Pose, Pose] | None:
+def commanded_pose_from_cdr(data: bytes) -> tuple[int, Vec3, Vec3] | None:
     """(stamp ns, reference tool pose, goal pose) of a ControllerState's CDR; None when garbled."""
     try:
         msg = cdr.decode_controller_state(data)
@@ -327,7 +325,7 @@ def commanded_pose_from_cdr(data: bytes) -> tuple[int, Pose, Pose] | None:
     return msg.stamp_ns, msg.reference_tool, msg.goal_tool
 
 
-def joint_command_from_cdr(data: bytes) -> tuple[int, float, Triple, Triple] | None:
+def joint_command_from_cdr(data: bytes) -> tuple[int, float, Vec3, Vec3] | None:
     """(stamp ns, time_from_start s, positions m, velocities m/s) of the first point of a
     JointTrajectory's CDR, in rho1..rho3 order; None when unusable (garbled, no point, missing
     joints, non-finite)."""
@@ -352,7 +350,7 @@ _JOINT_COMMAND = cdr.JointTrajectoryEncoder(topics.BASE_FRAME, topics.JOINT_NAME
 _CONTROLLER_STATE = cdr.ControllerStateEncoder(topics.BASE_FRAME, topics.JOINT_NAMES)
 
 
-def joint_command_cdr(stamp_ns: int, positions: Triple, velocities: Triple, period_s: float) -> bytes:
+def joint_command_cdr(stamp_ns: int, positions: Vec3, velocities: Vec3, period_s: float) -> bytes:
     """CDR of the JointTrajectory of one control period (see joint_command)."""
     return _JOINT_COMMAND.encode(stamp_ns, positions, velocities, round(period_s * 1e9))
 
@@ -404,7 +402,7 @@ class ToolPoseEncoder:
         self._encoder = cdr.PoseStampedEncoder(topics.BASE_FRAME)
         self._axis = (math.cos(psi), math.sin(psi))
 
-    def encode(self, stamp_ns: int, pose: Pose) -> bytes:
+    def encode(self, stamp_ns: int, pose: Vec3) -> bytes:
         x, y, beta = pose
         s = math.sin(0.5 * beta)
         return self._encoder.encode(stamp_ns, (float(x), float(y), 0.0),

@@ -41,6 +41,7 @@ import numpy.typing as npt
 
 from pkm_controller.errors import ConfigError, InputError
 from pkm_controller.kinematics import (
+    JOINT_NAMES,
     AxisLimits,
     Geometry,
     JointLimits,
@@ -1008,7 +1009,7 @@ def joint_travel(geometry: Geometry, workspace: Workspace, beta_low: float, beta
                      center=geometry.center, thresholds=geometry.thresholds)
     ik = inverse_kinematics_vec(plain, x, y, bb)
     travel: list[tuple[float, float]] = []
-    for name, rho in (("rho1", ik.rho1), ("rho2", ik.rho2), ("rho3", ik.rho3)):
+    for name, rho in zip(JOINT_NAMES, (ik.rho1, ik.rho2, ik.rho3), strict=True):
         if np.isnan(rho).any():
             raise ConfigError(f"{name}: some pose of the square x beta range is unreachable")
         lo = float(rho.min())

@@ -38,6 +38,7 @@ import yaml
 
 from pkm_controller.errors import ConfigError, MachineFileError
 from pkm_controller.kinematics import (
+    JOINT_NAMES,
     AxisLimits,
     Geometry,
     JointLimits,
@@ -53,7 +54,6 @@ _THRESHOLD_KEYS = ("lambda_min", "lambda_max", "leg3_min", "singular_tolerance")
 _THRESHOLD_OPTIONAL = ("singular_tolerance",)
 _WORKSPACE_KEYS = ("side", "angle")
 _AXIS_KEYS = ("lower", "upper", "velocity", "acceleration", "effort")
-_JOINTS = ("rho1", "rho2", "rho3")
 
 
 def package_dir() -> Path:
@@ -160,9 +160,9 @@ def _parse(data: object, source: str) -> Geometry:
 
     joint_limits = None
     if top["joint_limits"] is not None:
-        raw_j = read.mapping(top["joint_limits"], "joint_limits", _JOINTS)
+        raw_j = read.mapping(top["joint_limits"], "joint_limits", JOINT_NAMES)
         axes = []
-        for joint in _JOINTS:
+        for joint in JOINT_NAMES:
             field = f"joint_limits.{joint}"
             raw_a = read.mapping(raw_j[joint], field, _AXIS_KEYS)
             values = {key: read.number(raw_a[key], f"{field}.{key}",
@@ -265,7 +265,7 @@ def dump_machine(geometry: Geometry, comment: str = "") -> str:
         lines.append("joint_limits: null")
     else:
         lines.append("joint_limits:   # travel m, velocity m/s, acceleration m/s^2, effort N")
-        for joint, axis in zip(_JOINTS, g.joint_limits.axes, strict=True):
+        for joint, axis in zip(JOINT_NAMES, g.joint_limits.axes, strict=True):
             lines.append(f"  {joint}: {{lower: {_num(axis.lower)}, upper: {_num(axis.upper)}, "
                          f"velocity: {_num(axis.velocity)}, acceleration: {_num(axis.acceleration)}, "
                          f"effort: {_num(axis.effort)}}}")

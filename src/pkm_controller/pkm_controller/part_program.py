@@ -36,11 +36,13 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NamedTuple, Protocol
+from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 from pkm_controller.errors import InputError, PartProgramError
 
-Pose = tuple[float, float, float]
+if TYPE_CHECKING:
+    # Types only: this module imports nothing but the standard library at run time.
+    from pkm_controller.kinematics import Vec3
 
 MM = 1e-3
 """Metres per millimetre."""
@@ -181,7 +183,7 @@ class GcodeOptions:
     ignore_z: bool = False
     chord_tolerance: float = DEFAULT_CHORD_TOLERANCE
     block_delete: bool = True
-    work_offsets: Mapping[str, Pose] = field(default_factory=dict)
+    work_offsets: Mapping[str, Vec3] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         tol = self.chord_tolerance
@@ -390,7 +392,7 @@ class _Interpreter:
     """LinuxCNC's modal state for this machine, fed one line at a time (see the module
     docstring). Positions are machine coordinates in pkm_base: m, m, rad."""
 
-    def __init__(self, source: str, start_pose: Pose, options: GcodeOptions) -> None:
+    def __init__(self, source: str, start_pose: Vec3, options: GcodeOptions) -> None:
         self.source = source
         self.options = options
         self.x, self.y, self.beta = (float(v) for v in start_pose)
@@ -404,13 +406,13 @@ class _Interpreter:
         self.arc_incremental = True  # G91.1
         self.inverse_time = False  # G93
         self.feed_number: float | None = None  # the F number in force (G94), in units per minute
-        self.offset: Pose = self._work_offset("G54")
+        self.offset: Vec3 = self._work_offset("G54")
         self.blend = False  # G61 / G61.1
         self.blend_tolerance: float | None = None  # G64 P, m
 
     # ---- helpers -------------------------------------------------------------------------
 
-    def _work_offset(self, code: str) -> Pose:
+    def _work_offset(self, code: str) -> Vec3:
         offset = self.options.work_offsets.get(code, (0.0, 0.0, 0.0))
         return (float(offset[0]), float(offset[1]), float(offset[2]))
 
@@ -684,7 +686,7 @@ class _Interpreter:
 
     # ---- motion --------------------------------------------------------------------------
 
-    def _target(self, vals: dict[str, str]) -> Pose:
+    def _target(self, vals: dict[str, str]) -> Vec3:
         unit = self.unit
         x, y, beta = self.x, self.y, self.beta
         if self.incremental:
@@ -853,7 +855,7 @@ class _Interpreter:
         return ParsedProgram(self.source, tuple(self.steps), lines, ignored, tuple(self.notes), error)
 
 
-def interpret_gcode(text: str, source: str = "<gcode>", start_pose: Pose = (0.0, 0.0, 0.0),
+def interpret_gcode(text: str, source: str = "<gcode>", start_pose: Vec3 = (0.0, 0.0, 0.0),
                     options: GcodeOptions | None = None) -> ParsedProgram:
     """Parse a G-code part program from start_pose (m, m, rad); the first bad line is returned
     as `ParsedProgram.error` (a PartProgramError naming the line and the word), with the steps
@@ -913,7 +915,7 @@ def interpret_gcode(text: str, source: str = "<gcode>", start_pose: Pose = (0.0,
     return interpreter.result(len(lines), None)
 
 
-def parse_gcode(text: str, source: str = "<gcode>", start_pose: Pose = (0.0, 0.0, 0.0),
+def parse_gcode(text: str, source: str = "<gcode>", start_pose: Vec3 = (0.0, 0.0, 0.0),
                 options: GcodeOptions | None = None) -> list[ProgramStep]:
     """The steps of a G-code part program from start_pose (m, m, rad); raises
     PartProgramError naming the first bad line and the word."""
@@ -943,7 +945,7 @@ def _read_text(path: str | Path) -> tuple[Path, bool, str]:
     return file, suffix == ".csv", text
 
 
-def read_part_program(path: str | Path, start_pose: Pose = (0.0, 0.0, 0.0),
+def read_part_program(path: str | Path, start_pose: Vec3 = (0.0, 0.0, 0.0),
                       options: GcodeOptions | None = None) -> ParsedProgram:
     """Read a part program by its suffix (.csv; .ngc/.gcode/.nc/.tap); start_pose (m, m, rad)
     is where unspecified G-code axes start. A bad line comes back as `ParsedProgram.error`;
@@ -959,7 +961,7 @@ def read_part_program(path: str | Path, start_pose: Pose = (0.0, 0.0, 0.0),
     return ParsedProgram(str(file), tuple(steps), lines)
 
 
-def load_part_program(path: str | Path, start_pose: Pose = (0.0, 0.0, 0.0),
+def load_part_program(path: str | Path, start_pose: Vec3 = (0.0, 0.0, 0.0),
                       options: GcodeOptions | None = None) -> list[ProgramStep]:
     """The steps of a part program (see read_part_program). Raises InputError (unknown suffix,
     unreadable file) or PartProgramError (a bad line)."""

@@ -22,9 +22,8 @@ import math
 from dataclasses import dataclass
 
 from pkm_controller import errors
+from pkm_controller.kinematics import Vec3
 from pkm_controller.plant_model import PlantModel, PlantState
-
-Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)

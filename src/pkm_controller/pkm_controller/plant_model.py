@@ -32,10 +32,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from pkm_controller import errors
-from pkm_controller.kinematics import Geometry, Status, direct_kinematics, jacobians
-
-Vec3 = tuple[float, float, float]
-JOINT_NAMES = ("rho1", "rho2", "rho3")
+from pkm_controller.kinematics import JOINT_NAMES, Geometry, Status, Vec3, direct_kinematics, jacobians
 
 # Velocity below which a stopping axis counts as stopped (m/s).
 _STOPPED_VELOCITY = 1e-9

@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from pkm_controller.kinematics import STATUS_CODES, Geometry, Status, inverse_kinematics_vec
-from pkm_controller.part_program import IgnoredWord, ParsedProgram, Pose, ProgramStep
+from pkm_controller.kinematics import STATUS_CODES, Geometry, Status, Vec3, inverse_kinematics_vec
+from pkm_controller.part_program import IgnoredWord, ParsedProgram, ProgramStep
 from pkm_controller.safety import Verdict, WatchdogConfig, check_pose, combined_margin_vec
 from pkm_controller.trajectory import MIN_FEED, LimiterConfig
 
@@ -117,8 +117,8 @@ class DryRunReport:
     dwell_s: float
     pauses: int
     length_m: float
-    bbox_min: Pose
-    bbox_max: Pose
+    bbox_min: Vec3
+    bbox_max: Vec3
     duration_s: float
     assumptions: str
     ignored: tuple[IgnoredWord, ...]
@@ -147,7 +147,7 @@ class DryRunReport:
 
 
 def dry_run(program: ParsedProgram, geometry: Geometry, watchdog: WatchdogConfig,
-            limiter: LimiterConfig, start_pose: Pose) -> DryRunReport:
+            limiter: LimiterConfig, start_pose: Vec3) -> DryRunReport:
     """Count, measure, estimate and check a parsed program that starts at start_pose (m, m,
     rad). The duration is estimated per move at its programmed feed clamped to
     limiter.max_feed (0 = limiter.default_feed; rapids at max_feed), from rest to rest with a

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from pkm_controller.kinematics import JOINT_NAMES as JOINT_NAMES  # the joint names on every topic
+
 BASE_FRAME = "pkm_base"
 """Frame of tool setpoints and poses: origin at the isotropic point S, x = e1, y = e2, z = e3."""
-
-JOINT_NAMES = ("rho1", "rho2", "rho3")
-"""Joint order everywhere: the three prismatic actuators, metres."""
 
 
 @dataclass(frozen=True)

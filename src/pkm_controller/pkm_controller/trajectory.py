@@ -47,14 +47,12 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 from pkm_controller import errors
-from pkm_controller.kinematics import Geometry, Status, inverse_kinematics, jacobians
+from pkm_controller.kinematics import Geometry, Status, Vec3, inverse_kinematics, jacobians
 from pkm_controller.safety import CommandStatus
 
 if TYPE_CHECKING:
     # Types only: the core's import check allows the core modules and errors at run time.
     from pkm_controller.part_program import ProgramStep
-
-Vec3 = tuple[float, float, float]
 
 # Fraction of each joint limit used by the pre-emptive caps: the Jacobian changes within a period
 # and the centripetal part of the joint acceleration is not in the linear estimate.

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from pkm_controller.kinematics import Geometry, Margins, Status, direct_kinematics, margins
+from pkm_controller.kinematics import Geometry, Margins, Status, Vec3, direct_kinematics, margins
 from pkm_controller.safety import (
     HysteresisMonitor,
     StaleInputMonitor,
@@ -26,8 +26,6 @@ from pkm_controller.safety import (
     WatchdogStatus,
     combined_margin,
 )
-
-Vec3 = tuple[float, float, float]
 
 COMMANDED = "commanded"
 MEASURED = "measured"
