@@ -100,6 +100,48 @@ def test_thresholds_out_of_order():
     assert error.field == "thresholds" and "lambda_min" in error.problem
 
 
+def test_the_combined_margin_thresholds_are_the_machines():
+    # Issue 12: decelerate_threshold, halt_threshold and leaving_multiplier were declared by both
+    # the controller and the watchdog from two YAML files; now they are the machine file's.
+    from pkm_controller.kinematics import Thresholds
+    from pkm_controller.machine import watchdog_config
+    from pkm_controller.safety import WatchdogConfig
+
+    t = load_machine(None).thresholds
+    assert (t.decelerate_threshold, t.halt_threshold, t.leaving_multiplier) == (0.15, 0.03, 1.5)
+    # The code defaults (a machine file without them, Geometry()) are safety.WatchdogConfig's.
+    defaults, rules = Thresholds(), WatchdogConfig()
+    assert (defaults.decelerate_threshold, defaults.halt_threshold, defaults.leaving_multiplier) == (
+        rules.decelerate_threshold, rules.halt_threshold, rules.leaving_multiplier)
+    config = watchdog_config(t, stale_timeout_s=0.25)
+    assert (config.decelerate_threshold, config.halt_threshold, config.leaving_multiplier,
+            config.stale_timeout_s) == (0.15, 0.03, 1.5, 0.25)
+    # Written by dump_machine (what `./pkm design export` writes), read back equal.
+    data = valid()
+    assert {"decelerate_threshold", "halt_threshold", "leaving_multiplier"} <= set(data["thresholds"])
+    data["thresholds"].update(decelerate_threshold=0.4, halt_threshold=0.2, leaving_multiplier=1.0)
+    g = parse_machine(yaml.safe_dump(data))
+    assert (g.thresholds.decelerate_threshold, g.thresholds.halt_threshold) == (0.4, 0.2)
+    assert parse_machine(dump_machine(g)) == g
+
+
+def test_the_combined_margin_thresholds_follow_the_watchdogs_rules():
+    error = bad(lambda d: d["thresholds"].update(halt_threshold=0.2, decelerate_threshold=0.1))
+    assert error.field == "thresholds" and "halt_threshold < decelerate_threshold" in error.problem
+    error = bad(lambda d: d["thresholds"].update(leaving_multiplier=0.5))
+    assert error.field == "thresholds" and "leaving_multiplier" in error.problem
+    error = bad(lambda d: d["thresholds"].update(halt_threshold=-0.1))
+    assert error.field == "thresholds.halt_threshold"
+
+
+def test_a_machine_file_without_the_combined_margin_thresholds_gets_the_defaults():
+    data = valid()
+    for key in ("decelerate_threshold", "halt_threshold", "leaving_multiplier"):
+        del data["thresholds"][key]
+    t = parse_machine(yaml.safe_dump(data)).thresholds
+    assert (t.decelerate_threshold, t.halt_threshold, t.leaving_multiplier) == (0.15, 0.03, 1.5)
+
+
 def test_optional_parts():
     data = valid()
     data["joint_limits"] = None

@@ -12,7 +12,14 @@ psi: 0.7853981633974483     # direction of the rotation axis j from e1, rad
 center: [0.0, 0.0]   # centre C of the useful workspace square, m
 workspace: {side: 1.3241694217637887, angle: 0.7853981633974483}   # square side (m), direction of one side from e1 (rad)
 beta_range: [-1.5276009273708164, 0.7510732454942056]   # rad
-thresholds: {lambda_min: 0.3333333333333333, lambda_max: 3.0, leg3_min: 0.2, singular_tolerance: 1.0e-06}
+thresholds:   # dimensionless
+  lambda_min: 0.3333333333333333    # band of the velocity amplification factors
+  lambda_max: 3.0
+  leg3_min: 0.2                     # lower bound of leg 3's m_a and m_b
+  singular_tolerance: 1.0e-06       # a singularity measure below this is SINGULAR
+  decelerate_threshold: 0.15        # combined margin below which approaching motion slows (controller, watchdog)
+  halt_threshold: 0.03              # combined margin at which approaching motion halts; setpoints at or below are refused
+  leaving_multiplier: 1.5           # motion leaving the edge is slowed up to decelerate_threshold x this (hysteresis)
 joint_limits:   # travel m, velocity m/s, acceleration m/s^2, effort N
   rho1: {lower: -2.029962095325949, upper: 0.029962095325949012, velocity: 0.5, acceleration: 5.0, effort: 2000.0}
   rho2: {lower: -2.029962095325949, upper: 0.029962095325949012, velocity: 0.5, acceleration: 5.0, effort: 2000.0}

@@ -105,23 +105,34 @@ def _require_finite(owner: str, **values: float) -> None:
 
 @dataclass(frozen=True, slots=True)
 class Thresholds:
-    """Prescribed bounds of the margins (the paper's defaults).
+    """Prescribed bounds of the margins (the paper's defaults), and the safety layer's levels on
+    the combined margin; all dimensionless. The machine file's `thresholds` (machine.py).
 
-    lambda_min, lambda_max: band of the velocity amplification factors (dimensionless, paper 3.3).
-    leg3_min: lower bound of m_a and m_b (dimensionless; 0.2 = sin 11.5 deg, paper eq. 4).
+    lambda_min, lambda_max: band of the velocity amplification factors (paper 3.3).
+    leg3_min: lower bound of m_a and m_b (0.2 = sin 11.5 deg, paper eq. 4).
     singular_tolerance: a normalised singularity measure below this is reported SINGULAR
-    (dimensionless, default 1e-6; far below every prescribed bound, it marks only the
-    singularity itself, not the approach to it, which is the safety layer's business).
+    (default 1e-6; far below every prescribed bound, it marks only the singularity itself, not
+    the approach to it, which is the safety layer's business).
+    decelerate_threshold, halt_threshold, leaving_multiplier: the levels of the combined margin
+    (safety.combined_margin: 1 at S, 0 on the edge of the band above) at which approaching motion
+    slows and halts, and the factor of the relaxed threshold when leaving (MoveIt Servo's three
+    thresholds). The controller and the watchdog both apply them, so they are the machine's, in
+    one place; their rules are safety.WatchdogConfig's (machine.watchdog_config builds it).
     """
 
     lambda_min: float = 1.0 / 3.0
     lambda_max: float = 3.0
     leg3_min: float = 0.2
     singular_tolerance: float = 1e-6
+    decelerate_threshold: float = 0.15
+    halt_threshold: float = 0.03
+    leaving_multiplier: float = 1.5
 
     def __post_init__(self) -> None:
         _require_finite("Thresholds", lambda_min=self.lambda_min, lambda_max=self.lambda_max,
-                        leg3_min=self.leg3_min, singular_tolerance=self.singular_tolerance)
+                        leg3_min=self.leg3_min, singular_tolerance=self.singular_tolerance,
+                        decelerate_threshold=self.decelerate_threshold,
+                        halt_threshold=self.halt_threshold, leaving_multiplier=self.leaving_multiplier)
         if not 0.0 < self.lambda_min < 1.0 < self.lambda_max:
             raise ConfigError(f"Thresholds: need 0 < lambda_min < 1 < lambda_max, got "
                               f"lambda_min = {self.lambda_min!r}, lambda_max = {self.lambda_max!r}")

@@ -4,8 +4,9 @@ Uses PyYAML, so it is not part of the numpy-only core. Every field is validated 
 error names the file, the field (dotted path, e.g. `joint_limits.rho2.lower`) and the bad value
 (`errors.MachineFileError`).
 
-Schema (all keys required except `thresholds.singular_tolerance` and `work_offsets`;
-`workspace` and `joint_limits` may be `null`; no other keys allowed):
+Schema (all keys required except `work_offsets` and the `thresholds` after leg3_min, whose
+defaults are kinematics.Thresholds'; `workspace` and `joint_limits` may be `null`; no other keys
+allowed):
 
     name: paper-default
     L: 1.0                      # parallelogram leg length, m
@@ -15,7 +16,14 @@ Schema (all keys required except `thresholds.singular_tolerance` and `work_offse
     center: [0.0, 0.0]          # centre C of the useful workspace square, m
     workspace: {side: 0.5, angle: 0.785398...}   # square side (m), side direction from e1 (rad)
     beta_range: [-0.8, 0.8]     # rad
-    thresholds: {lambda_min: 0.333..., lambda_max: 3.0, leg3_min: 0.2, singular_tolerance: 1.0e-6}
+    thresholds:                 # dimensionless
+      lambda_min: 0.333...
+      lambda_max: 3.0
+      leg3_min: 0.2
+      singular_tolerance: 1.0e-6
+      decelerate_threshold: 0.15  # the combined margin's levels, applied by the controller
+      halt_threshold: 0.03        # and the watchdog alike (read-only parameters of both)
+      leaving_multiplier: 1.5
     joint_limits:
       rho1: {lower: -1.45, upper: -0.55, velocity: 0.5, acceleration: 5.0, effort: 2000.0}
       rho2: {...}
@@ -24,7 +32,8 @@ Schema (all keys required except `thresholds.singular_tolerance` and `work_offse
       G54: [0.1, 0.0, 0.0]      # pkm_base (x m, y m, beta rad); missing ones are zero
 
 `load_machine` returns the kinematic Geometry; `load_work_offsets` the work offsets (a part
-program's concern, read by `./pkm run`).
+program's concern, read by `./pkm run`); `watchdog_config` the safety.WatchdogConfig of the
+machine's thresholds (what the controller and the watchdog run with).
 """
 
 from __future__ import annotations
@@ -46,12 +55,24 @@ from pkm_controller.kinematics import (
     Workspace,
 )
 from pkm_controller.part_program import WORK_OFFSET_CODES
+from pkm_controller.safety import WatchdogConfig
 
 _TOP_KEYS = ("name", "L", "L1", "L2", "psi", "center", "workspace", "beta_range", "thresholds",
              "joint_limits", "work_offsets")
 _TOP_OPTIONAL = ("work_offsets",)
-_THRESHOLD_KEYS = ("lambda_min", "lambda_max", "leg3_min", "singular_tolerance")
-_THRESHOLD_OPTIONAL = ("singular_tolerance",)
+_THRESHOLD_KEYS = ("lambda_min", "lambda_max", "leg3_min", "singular_tolerance", "decelerate_threshold",
+                   "halt_threshold", "leaving_multiplier")
+# Optional: files written before these keys existed load with kinematics.Thresholds' defaults.
+_THRESHOLD_OPTIONAL = ("singular_tolerance", "decelerate_threshold", "halt_threshold", "leaving_multiplier")
+_THRESHOLD_COMMENTS = {  # what dump_machine writes beside each threshold
+    "lambda_min": "band of the velocity amplification factors",
+    "lambda_max": "",
+    "leg3_min": "lower bound of leg 3's m_a and m_b",
+    "singular_tolerance": "a singularity measure below this is SINGULAR",
+    "decelerate_threshold": "combined margin below which approaching motion slows (controller, watchdog)",
+    "halt_threshold": "combined margin at which approaching motion halts; setpoints at or below are refused",
+    "leaving_multiplier": "motion leaving the edge is slowed up to decelerate_threshold x this (hysteresis)",
+}
 _WORKSPACE_KEYS = ("side", "angle")
 _AXIS_KEYS = ("lower", "upper", "velocity", "acceleration", "effort")
 
@@ -149,6 +170,7 @@ def _parse(data: object, source: str) -> Geometry:
                 for key in _THRESHOLD_KEYS if key in raw_t}
     try:
         thresholds = Thresholds(**t_values)
+        watchdog_config(thresholds)  # the combined margin's levels, by safety.WatchdogConfig's rules
     except ConfigError as error:
         raise read.fail("thresholds", raw_t, str(error)) from None
 
@@ -259,8 +281,10 @@ def dump_machine(geometry: Geometry, comment: str = "") -> str:
         lines.append(f"workspace: {{side: {_num(g.workspace.side)}, angle: {_num(g.workspace.angle)}}}"
                      "   # square side (m), direction of one side from e1 (rad)")
     lines.append(f"beta_range: [{_num(g.beta_range[0])}, {_num(g.beta_range[1])}]   # rad")
-    lines.append(f"thresholds: {{lambda_min: {_num(t.lambda_min)}, lambda_max: {_num(t.lambda_max)}, "
-                 f"leg3_min: {_num(t.leg3_min)}, singular_tolerance: {_num(t.singular_tolerance)}}}")
+    lines.append("thresholds:   # dimensionless")
+    for key, comment in _THRESHOLD_COMMENTS.items():
+        entry = f"  {key}: {_num(getattr(t, key))}"
+        lines.append(f"{entry:<36}# {comment}" if comment else entry)
     if g.joint_limits is None:
         lines.append("joint_limits: null")
     else:
@@ -272,6 +296,17 @@ def dump_machine(geometry: Geometry, comment: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
+def watchdog_config(thresholds: Thresholds,
+                    stale_timeout_s: float = WatchdogConfig.stale_timeout_s) -> WatchdogConfig:
+    """The safety.WatchdogConfig of a machine's thresholds (the levels of the combined margin that
+    the controller and the watchdog both apply) with an input timeout (s). Raises ConfigError
+    naming the rule a bad set breaks (0 < halt < decelerate < 1, leaving_multiplier >= 1)."""
+    return WatchdogConfig(decelerate_threshold=thresholds.decelerate_threshold,
+                          halt_threshold=thresholds.halt_threshold,
+                          leaving_multiplier=thresholds.leaving_multiplier,
+                          stale_timeout_s=stale_timeout_s)
+
+
 def machine_parameters(geometry: Geometry) -> dict[str, Any]:
     """The parameters of a machine as plain JSON data: L, L1, L2, psi (rad), center [cx, cy] (m)."""
     return {"name": geometry.name, "L": geometry.L, "L1": geometry.L1, "L2": geometry.L2,
@@ -279,4 +314,4 @@ def machine_parameters(geometry: Geometry) -> dict[str, Any]:
 
 
 __all__ = ["default_machine_path", "dump_machine", "load_machine", "load_work_offsets", "machine_parameters",
-           "parse_machine"]
+           "parse_machine", "watchdog_config"]
