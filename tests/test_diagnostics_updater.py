@@ -256,26 +256,42 @@ def test_updater_period_from_the_parameter_and_a_bad_one_is_a_config_error():
 
 
 def test_the_period_is_declared_past_a_node_callback_that_refuses_unknown_parameters():
-    # The controller and the plant refuse, in their on-set-parameters callback, every name they
-    # do not own; rclpy runs that callback on declarations too.
-    from rcl_interfaces.msg import SetParametersResult
+    # The controller's and the plant's callbacks refuse every name they do not own, and rclpy
+    # runs a node's callbacks on declarations too. The period used to be declared with rclpy's
+    # private callback list set aside; now it is in each node's parameter table
+    # (parameters.DIAGNOSTIC_PERIOD), declared before the node's one callback is installed, and
+    # the Updater reads it.
+    from rclpy.parameter import Parameter
 
-    def refuse_all(params):
-        return SetParametersResult(successful=False, reason="read-only while running")
+    from pkm_controller.nodes._runner import declare_parameters
+    from pkm_controller.parameters import DIAGNOSTIC_PERIOD, ParameterTable
 
     class StrictNode(FakeNode):
         def __init__(self) -> None:
             super().__init__()
-            self._on_set_parameters_callbacks = [refuse_all]  # rclpy's list of them
+            self.callbacks: list = []
+
+        def add_on_set_parameters_callback(self, callback) -> None:
+            self.callbacks.append(callback)
 
         def declare_parameter(self, name, default, descriptor):
-            for callback in self._on_set_parameters_callbacks:  # as rclpy does
-                result = callback([name])
+            for callback in self.callbacks:  # as rclpy does
+                result = callback([Parameter(name, value=default)])
                 if not result.successful:
                     raise ValueError(result.reason)
             super().declare_parameter(name, default, descriptor)
 
     node = StrictNode()
+    declare_parameters(node, ParameterTable("pkm_test", (DIAGNOSTIC_PERIOD,)))
+    (refuse_unknown,) = node.callbacks
+    assert not refuse_unknown([Parameter("other", value=1.0)]).successful
     diagnostics.Updater(node, hardware_id="x")
     assert node.parameters["diagnostic_updater.period"] == 1.0
-    assert node._on_set_parameters_callbacks == [refuse_all]  # restored
+    assert node.callbacks == [refuse_unknown]  # the node's one callback, untouched
+    # A node (not a pkm one) whose callback refuses the period: the default period, and a warning.
+    other = StrictNode()
+    other.callbacks = [refuse_unknown]
+    warnings: list[str] = []
+    other.get_logger = lambda: type("L", (), {"warning": lambda _self, text: warnings.append(text)})()
+    assert diagnostics.Updater(other, hardware_id="x").period_s == 1.0 and other.timer_period == 1.0
+    assert warnings and "diagnostic_updater.period not declared" in warnings[0]

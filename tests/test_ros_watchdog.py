@@ -3,11 +3,13 @@ is slowed down and halted before the hard threshold; a silent watchdog halts the
 
 The watchdog runs with thresholds raised above the defaults (chosen from the margins along the
 test path, so the test follows the machine file), while the controller keeps its defaults and so
-accepts the goal: the halt comes from the watchdog (defence in depth).
+accepts the goal: the halt comes from the watchdog (defence in depth). The thresholds are the
+machine file's, so the watchdog is given a copy of the machine file with them raised.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import signal
@@ -16,7 +18,7 @@ import numpy as np
 import pytest
 
 from pkm_controller import conversions, kinematics, safety
-from pkm_controller.machine import load_machine
+from pkm_controller.machine import dump_machine, load_machine
 from ros_client import MachineClient, start_machine, stop_machine
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -63,8 +65,11 @@ def geometry():
 @pytest.fixture(scope="module")
 def band_machine(tmp_path_factory, geometry):
     start, goal, decelerate, halt = _path_and_thresholds(geometry)
-    params = {"watchdog": [f"decelerate_threshold:={decelerate}", f"halt_threshold:={halt}",
-                           "leaving_multiplier:=1.0"]}
+    raised = dataclasses.replace(geometry.thresholds, decelerate_threshold=decelerate, halt_threshold=halt,
+                                 leaving_multiplier=1.0)
+    machine_file = tmp_path_factory.mktemp("band_machine") / "machine.yaml"
+    machine_file.write_text(dump_machine(dataclasses.replace(geometry, thresholds=raised)))
+    params = {"watchdog": [f"machine_file:={machine_file}"]}
     procs = start_machine(tmp_path_factory.mktemp("band"), params=params)
     client = MachineClient("test_watchdog_client")
     try:

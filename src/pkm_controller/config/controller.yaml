@@ -1,13 +1,17 @@
 # Parameters of the IK controller (node pkm_controller). Units: m, rad, s.
+# A documented copy of the defaults in pkm_controller/parameters.py (CONTROLLER: descriptions, rules,
+# which are settable while running); tests/test_parameters.py checks that the two agree. The
+# thresholds of the combined margin (decelerate, halt, leaving multiplier) are the machine file's.
 pkm_controller:
   ros__parameters:
     machine_file: ""              # "" = src/pkm_controller/config/machine.yaml
     control_rate_hz: 500.0        # Hz
-    command_timeout_s: 0.5        # refuse setpoints whose header.stamp is older (zero stamp = now)
-    require_watchdog: true        # no margins from the watchdog -> halt ("watchdog silent")
-    watchdog_timeout_s: 0.5       # s
-    following_error_limit: 0.05   # m per joint, feedback vs the reference in force at the feedback stamp: a backstop; the plant's own 30 mm check is the primary one
-    arrival_feedback_tolerance: 5.0e-5  # m
+    realtime_priority: 50         # SCHED_FIFO priority of the loop thread, 0 = normal scheduling
+    command_timeout_s: 0.5        # s, refuse setpoints whose header.stamp is older (zero stamp = now); settable
+    require_watchdog: true        # no margins from the watchdog -> halt ("watchdog silent"); settable
+    watchdog_timeout_s: 0.5       # s; settable
+    following_error_limit: 0.05   # settable; m per joint, feedback vs the reference in force at the feedback stamp: a backstop; the plant's own 30 mm check is the primary one
+    arrival_feedback_tolerance: 5.0e-5  # m; settable
     feedback_timeout_s: 0.2       # s without joint_states -> hold
     start_enabled: true
     max_feed: 0.2                 # m/s
@@ -17,7 +21,6 @@ pkm_controller:
     max_beta_accel: 5.0           # rad/s^2
     arrival_tolerance: 1.0e-6     # m or rad
     blend_tolerance: 5.0e-4       # m; a streamed trajectory blends through intermediate waypoints within this (G64-like); 0 = exact stop at each (G61)
-    decelerate_threshold: 0.15    # combined margin, dimensionless
-    halt_threshold: 0.03
-    leaving_multiplier: 1.5
     lookahead_s: 0.02             # s, horizon of the own monitor's look-ahead pose (at the reference's speed)
+    diagnostic_updater:
+      period: 1.0                 # s, /diagnostics

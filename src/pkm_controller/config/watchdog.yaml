@@ -1,11 +1,15 @@
 # Parameters of the singularity watchdog (node pkm_watchdog). Margins are dimensionless.
+# A documented copy of the defaults in pkm_controller/parameters.py (WATCHDOG); tests/test_parameters.py
+# checks that the two agree. None is settable while running. The thresholds of the combined margin
+# (decelerate_threshold, halt_threshold, leaving_multiplier) are the machine file's, which the
+# controller applies too: see `thresholds:` in machine.yaml.
 pkm_watchdog:
   ros__parameters:
     machine_file: ""
-    decelerate_threshold: 0.15    # slow down approaching below this combined margin
-    halt_threshold: 0.03          # halt at or below
-    leaving_multiplier: 1.5       # relaxed threshold when leaving = 1.5 x decelerate_threshold
     stale_timeout_s: 0.5          # s without an input -> STALE_INPUT, velocity scale 0
     lookahead_s: 0.02             # s, horizon of the approaching/leaving test
     stale_publish_rate_hz: 50.0   # Hz
     loop_rate_hz: 500.0           # Hz, the loop that evaluates every commanded and measured sample (the control rate)
+    realtime_priority: 50         # SCHED_FIFO priority of the loop thread, 0 = normal scheduling
+    diagnostic_updater:
+      period: 1.0                 # s, /diagnostics

@@ -5,9 +5,10 @@ and _update_functions.py): one DiagnosticArray on /diagnostics per update, one D
 per task, named "<node>: <task>", with the node's hardware_id; the publisher's QoS is keep last 1,
 reliable, volatile (`create_publisher(DiagnosticArray, '/diagnostics', 1)`, topics.
 DIAGNOSTIC_UPDATER_QOS); the update period is the node parameter `diagnostic_updater.period`
-(s, default 1.0, declared here, read at start); each task publishes "Node starting up" (OK) when
-it is added, until the first update; a task that sets no summary reports ERROR "No message was
-set". `FrequencyStatus` and `TimeStampStatus` use diagnostic_updater's key names and messages.
+(s, default 1.0, read at start; parameters.DIAGNOSTIC_PERIOD, in each pkm node's table, declared
+here on a node that has not); each task publishes "Node starting up" (OK) when it is added, until
+the first update; a task that sets no summary reports ERROR "No message was set".
+`FrequencyStatus` and `TimeStampStatus` use diagnostic_updater's key names and messages.
 This project adds the units to the keys of its own values ("following error rho1 [m]").
 Levels OK/WARN/ERROR/STALE as in diagnostic_msgs.
 """
@@ -24,6 +25,10 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from pkm_controller import topics
+from pkm_controller.conversions import qos_profile
+from pkm_controller.errors import ConfigError
+from pkm_controller.nodes._runner import declare_spec
+from pkm_controller.parameters import DIAGNOSTIC_PERIOD, DIAGNOSTIC_PERIOD_S
 
 OK = 0
 WARN = 1
@@ -84,7 +89,6 @@ class FrequencyStatus:
                  min_interval_s: float = 0.5) -> None:
         if not (math.isfinite(min_hz) and min_hz >= 0 and max_hz >= min_hz and 0 <= tolerance < 1
                 and window >= 1):
-            from pkm_controller.errors import ConfigError
             raise ConfigError(f"FrequencyStatus({min_hz!r}, {max_hz!r}, tolerance={tolerance!r}, "
                               f"window={window!r}): need 0 <= min_hz <= max_hz, 0 <= tolerance < 1, "
                               "window >= 1")
@@ -207,13 +211,12 @@ class TimeStampStatus:
 
 class Updater:
     """Publishes the node's diagnostic tasks on /diagnostics every `diagnostic_updater.period`
-    seconds (the node parameter; `period_s` is its default)."""
+    seconds (the node parameter, parameters.DIAGNOSTIC_PERIOD: the pkm nodes declare it with their
+    table; on another node the Updater declares it, `period_s` its default)."""
 
-    PERIOD_PARAMETER = "diagnostic_updater.period"
+    PERIOD_PARAMETER = DIAGNOSTIC_PERIOD.name
 
-    def __init__(self, node: object, hardware_id: str, period_s: float = 1.0) -> None:
-        from pkm_controller.conversions import qos_profile
-
+    def __init__(self, node: object, hardware_id: str, period_s: float = DIAGNOSTIC_PERIOD_S) -> None:
         self._node = node
         self.hardware_id = hardware_id
         self._tasks: list[tuple[str, Task]] = []
@@ -225,44 +228,21 @@ class Updater:
         self._timer = node.create_timer(self.period_s, self.update)  # type: ignore[attr-defined]
 
     def _declare_period(self, default_s: float) -> float:
-        from rcl_interfaces.msg import ParameterDescriptor
-
         node: Any = self._node
-        name = self.PERIOD_PARAMETER
-        if not node.has_parameter(name):  # a second Updater of the node shares it
-            descriptor = ParameterDescriptor(
-                description="period of the diagnostics on /diagnostics, s (diagnostic_updater's "
-                            "parameter; read at start)", read_only=True)
-            # rclpy runs a node's on-set-parameters callbacks on a declaration too, and a node's
-            # callback that refuses every name it does not own (the controller's and the plant's
-            # do) would refuse this one: declare it with those callbacks set aside (rclpy 7's
-            # list; the pinned version). Once declared, read_only refuses any change before a
-            # callback is asked.
-            callbacks = getattr(node, "_on_set_parameters_callbacks", None)
-            saved = list(callbacks) if isinstance(callbacks, list) else []
-            if isinstance(callbacks, list):
-                callbacks.clear()
-            from rclpy.exceptions import InvalidParameterTypeException
-
-            try:
-                node.declare_parameter(name, float(default_s), descriptor)
-            except InvalidParameterTypeException:
-                from pkm_controller.errors import ConfigError
-                raise ConfigError(f"{node.get_name()}: {name} must be a number of seconds "
-                                  "(e.g. 1.0)") from None
-            except Exception as error:  # never let diagnostics stop a node: default period
-                node.get_logger().warning(f"{name} not declared ({error}); period {default_s:g} s")
-                return float(default_s)
-            finally:
-                if isinstance(callbacks, list):
-                    callbacks[:] = saved
-        value = node.get_parameter(name).value
-        if isinstance(value, bool) or not isinstance(value, int | float) or not (
-                math.isfinite(value) and 0.0 < value <= 3600.0):
-            from pkm_controller.errors import ConfigError
-            raise ConfigError(f"{node.get_name()}: {name} = {value!r}: must be a number of seconds "
-                              "in (0, 3600]")
-        return float(value)
+        spec = DIAGNOSTIC_PERIOD
+        if node.has_parameter(spec.name):  # declared with the node's table (or by a first Updater)
+            value = node.get_parameter(spec.name).value
+            problem = spec.problem(value)
+            if problem:
+                raise ConfigError(f"{node.get_name()}: {problem}")
+            return float(value)
+        try:
+            return float(declare_spec(node, spec, float(default_s)))
+        except ConfigError:
+            raise
+        except Exception as error:  # never let diagnostics stop a node: default period
+            node.get_logger().warning(f"{spec.name} not declared ({error}); period {default_s:g} s")
+            return float(default_s)
 
     def add(self, task_name: str, task: Task) -> None:
         """Register a task; its status is named "<node name>: <task_name>". As diagnostic_updater,

@@ -13,8 +13,9 @@ loop, not a set of callbacks:
 The executor keeps only what is rare (services, parameters, the 1 Hz diagnostics), so it sleeps.
 
 `ControlLoop` sleeps to absolute deadlines (no drift), reduces its timer slack to 1 us, and runs
-under SCHED_FIFO at parameter realtime_priority (default DEFAULT_REALTIME_PRIORITY; 0 = off; where
-the system refuses it, without root or CAP_SYS_NICE, it says so once and runs unprioritised).
+under SCHED_FIFO at parameter realtime_priority (default parameters.DEFAULT_REALTIME_PRIORITY, 50;
+0 = off; where the system refuses it, without root or CAP_SYS_NICE, it says so once and runs
+unprioritised).
 Measured here under load (README "Benchmarks"): SCHED_FIFO is what keeps the period error p99
 below 0.5 ms when other jobs share the 2 cores. Linux's RT throttling (sched_rt_runtime_us) still
 leaves 5 % of each core to the other threads, so a runaway loop cannot lock the machine up.
@@ -36,9 +37,6 @@ from typing import Any
 
 from rclpy.callback_groups import CallbackGroup
 
-DEFAULT_REALTIME_PRIORITY = 50
-"""SCHED_FIFO priority of the loops by default: ros2_control's controller manager asks for 50 for
-its update thread and falls back with a warning where the system refuses; so does ControlLoop."""
 _PR_SET_TIMERSLACK = 29
 _TIMER_SLACK_NS = 1000
 

@@ -1,5 +1,5 @@
-# mypy: disable-error-code="no-untyped-call,attr-defined"
-"""What every pkm node shares: the Jazzy main() pattern with the control loop, parameter helpers.
+"""What every pkm node shares: the Jazzy main() pattern with the control loop, and the one way a
+node declares its parameters (its table in pkm_controller/parameters.py).
 
 Kept out of the node classes so that each node file holds one node and nothing else.
 """
@@ -9,19 +9,31 @@ from __future__ import annotations
 import gc
 import signal
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from pkm_controller.errors import ConfigError
+from pkm_controller.kinematics import Geometry
+from pkm_controller.machine import load_machine
+from pkm_controller.nodes._realtime import HELPER_PRIORITY_OFFSET, ControlLoop, prioritise_threads
+from pkm_controller.parameters import ANY, MACHINE_FILE, ParameterSpec, ParameterTable
 
 GIL_SWITCH_INTERVAL_S = 1e-4
 
 
-def start_loop(nodes: Sequence[Any], name: str) -> Any:
+def start_loop(nodes: Sequence[Node], name: str) -> ControlLoop | None:
     """One ControlLoop stepping the realtime_step of each node (in order) at the first node's
     period, or None when no node has one; the loop's statistics are attached to every node
     (loop_stats) for its diagnostics."""
-    from pkm_controller.nodes._realtime import HELPER_PRIORITY_OFFSET, ControlLoop, prioritise_threads
-
-    stepped = [n for n in nodes if hasattr(n, "realtime_step")]
+    stepped: list[Any] = [n for n in nodes if hasattr(n, "realtime_step")]
     if not stepped:
         return None
     priority = max(int(getattr(n, "realtime_priority", 0)) for n in stepped)
@@ -42,22 +54,19 @@ def start_loop(nodes: Sequence[Any], name: str) -> Any:
     return loop
 
 
-def run_node(factory: Callable[[], Any], args: Sequence[str] | None = None) -> None:
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> None:
     """rclpy.init, spin one node (its loop in its own thread), shut down cleanly on Ctrl-C,
     SIGTERM or external shutdown (the demo_nodes_py pattern of Jazzy)."""
     run_nodes([factory], args)
 
 
-def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None = None) -> None:
+def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None) -> None:
     """Run nodes in this process: one executor for their rare work (services, parameters,
     diagnostics), one ControlLoop stepping each node's period in the order given."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-
     # rclpy's default signal handlers (SignalHandlerOptions.ALL) turn SIGINT and SIGTERM into a
     # context shutdown, which ends the spin with ExternalShutdownException.
     rclpy.init(args=list(args) if args is not None else None)
-    nodes: list[Any] = []
+    nodes: list[Node] = []
     loop = None
     try:
         executor = SingleThreadedExecutor()
@@ -84,50 +93,106 @@ def run_nodes(factories: Sequence[Callable[[], Any]], args: Sequence[str] | None
         rclpy.try_shutdown()
 
 
-def declare(node: Any, name: str, default: Any, description: str, *, read_only: bool = False,
-            kind: int | None = None) -> Any:
-    """Declare a parameter with a description (read_only: not settable while running; kind: a
-    ParameterType for defaults whose type rclpy cannot infer, such as string arrays); return its
-    value (from YAML or -p overrides)."""
-    from rcl_interfaces.msg import ParameterDescriptor
+# --------------------------------------------------------------------------------------------
+# Parameters
+# --------------------------------------------------------------------------------------------
 
-    descriptor = ParameterDescriptor(description=description, read_only=read_only)
-    if kind is not None:
-        descriptor.type = kind
-    node.declare_parameter(name, default, descriptor)
-    return node.get_parameter(name).value
+@dataclass(frozen=True)
+class Declared:
+    """What a node starts with: its parameters' values (arrays as rclpy gives them) and, when its
+    table has machine_file, the machine."""
 
+    values: Mapping[str, Any]
+    geometry: Geometry | None
 
-def declare_watchdog_config(node: Any, stale_timeout_s: float) -> Any:
-    """Declare the three hysteresis thresholds (on the combined margin) that the controller and
-    the watchdog both apply, and return the safety.WatchdogConfig they make (validated there)."""
-    from pkm_controller import safety
+    def __getitem__(self, name: str) -> Any:
+        return self.values[name]
 
-    defaults = safety.WatchdogConfig()
-    decelerate = declare(node, "decelerate_threshold", defaults.decelerate_threshold,
-                         "combined margin below which approaching motion slows, dimensionless")
-    halt = declare(node, "halt_threshold", defaults.halt_threshold,
-                   "combined margin at which approaching motion halts, dimensionless")
-    leaving = declare(node, "leaving_multiplier", defaults.leaving_multiplier,
-                      "decelerate_threshold factor when leaving (hysteresis), >= 1")
-    return safety.WatchdogConfig(decelerate_threshold=decelerate, halt_threshold=halt,
-                                 leaving_multiplier=leaving, stale_timeout_s=stale_timeout_s)
+    @property
+    def machine(self) -> Geometry:
+        """The machine (for a table with machine_file)."""
+        if self.geometry is None:
+            raise ConfigError("this node's parameter table has no machine_file")
+        return self.geometry
 
 
-def declare_realtime_priority(node: Any) -> int:
-    """Declare realtime_priority (the SCHED_FIFO priority of the node's loop) and return it."""
-    from pkm_controller.nodes._realtime import DEFAULT_REALTIME_PRIORITY
+def declare_parameters(node: Any, table: ParameterTable,
+                       on_change: Callable[[dict[str, Any]], None] | None = None) -> Declared:
+    """Declare every parameter of `table` on `node` and install the node's one on-set-parameters
+    callback; return the values the node starts with (and its machine, when the table has
+    machine_file).
 
-    value = declare(node, "realtime_priority", DEFAULT_REALTIME_PRIORITY,
-                    "SCHED_FIFO priority (1-99) of the loop thread; 0 = normal scheduling", read_only=True)
-    if not (isinstance(value, int) and 0 <= value <= 99):
-        from pkm_controller.errors import ConfigError
-        raise ConfigError(f"realtime_priority = {value!r}: must be an integer in [0, 99]")
+    Each parameter is declared with its description, its rule as the constraint and read_only
+    unless it is settable; each value the node starts with (its YAML file, -p) is checked by its
+    rule (ConfigError naming the node, the parameter and the value). A parameter that shows a value
+    of the machine file (spec.machine_field) is declared with the machine file's value, and a
+    different value given at start is a ConfigError: that value has one place, the machine file.
+    Then the callback: a change is refused when `table.refusal` gives a reason (not in the table,
+    read-only, or against the rule); accepted changes of settable parameters go to on_change
+    ({name: value}) before rclpy stores them. (rclpy runs the callback for declarations too, so
+    it is installed last: nothing is declared on the node past its table.)
+    """
+    values: dict[str, Any] = {}
+    geometry: Geometry | None = None
+    for spec in table:
+        if spec.machine_field:
+            if geometry is None:  # ParameterTable checks the order; a guard for the type checker
+                raise ConfigError(f"{table.node}: {spec.name} comes before machine_file")
+            machine = machine_value(geometry, spec.machine_field)
+            value = declare_spec(node, spec, machine)
+            if value != machine:
+                source = values[MACHINE_FILE.name] or "the default machine file"
+                raise ConfigError(
+                    f"{node.get_name()}: {spec.name} = {value!r} differs from {spec.machine_field} = "
+                    f"{machine!r} of the machine file ({source}): that value has one place, the "
+                    "machine file; change it there or pass another machine_file")
+        else:
+            value = declare_spec(node, spec)
+        values[spec.name] = value
+        if spec.name == MACHINE_FILE.name:
+            geometry = load_geometry(value)
+
+    def on_set_parameters(params: list[Parameter]) -> SetParametersResult:
+        for param in params:
+            reason = table.refusal(param.name, param.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        if on_change is not None:
+            on_change({param.name: param.value for param in params})
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(on_set_parameters)
+    return Declared(values, geometry)
+
+
+def declare_spec(node: Any, spec: ParameterSpec, default: Any = None) -> Any:
+    """Declare one parameter (default: spec.default) and return the value the node starts with,
+    checked by its rule (ConfigError otherwise). declare_parameters declares a table with it;
+    diagnostics.Updater declares diagnostic_updater.period with it on a node whose table does not."""
+    value = spec.default if default is None else default
+    descriptor = ParameterDescriptor(
+        description=spec.description, read_only=not spec.settable,
+        additional_constraints="" if spec.rule is ANY else f"must be {spec.rule.text}")
+    try:
+        node.declare_parameter(spec.name, list(value) if isinstance(value, tuple) else value, descriptor)
+    except InvalidParameterTypeException:
+        raise ConfigError(f"{node.get_name()}: {spec.name} must have the type of its default, "
+                          f"{value!r} ({spec.description})") from None
+    actual = node.get_parameter(spec.name).value
+    problem = spec.problem(actual)
+    if problem:
+        raise ConfigError(f"{node.get_name()}: {problem}")
+    return actual
+
+
+def machine_value(geometry: Geometry, field: str) -> Any:
+    """The value at a dotted path of a Geometry ("thresholds.halt_threshold")."""
+    value: Any = geometry
+    for part in field.split("."):
+        value = getattr(value, part)
     return value
 
 
-def load_geometry(machine_file: str) -> Any:
+def load_geometry(machine_file: str) -> Geometry:
     """The machine's Geometry from a machine file ("" = the default file)."""
-    from pkm_controller.machine import load_machine
-
     return load_machine(machine_file or None)

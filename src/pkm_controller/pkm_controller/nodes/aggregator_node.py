@@ -21,10 +21,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
-from pkm_controller import conversions, diagnostic_analyzers, diagnostics, errors, topics
-from pkm_controller.nodes._runner import declare, run_node
+from pkm_controller import conversions, diagnostic_analyzers, diagnostics, errors, parameters, topics
+from pkm_controller.nodes._runner import declare_parameters, run_node
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "config" / "aggregator.yaml"
 
@@ -32,8 +34,6 @@ DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "config" / "aggregator.ya
 def load_analyzers(path: str | Path) -> dict[str, Any]:
     """The mapping under `analyzers: ros__parameters:` of a diagnostic_aggregator YAML file;
     ConfigError naming the file and the problem otherwise."""
-    import yaml
-
     try:
         text = Path(path).read_text()
     except OSError as error:
@@ -56,8 +56,6 @@ def to_status(msg: Any) -> diagnostic_analyzers.Status:
 
 
 def to_msg(status: diagnostic_analyzers.Status) -> Any:
-    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-
     msg = DiagnosticStatus()
     msg.level = bytes([status.level])
     msg.name = status.name
@@ -72,11 +70,7 @@ class AggregatorNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(topics.AGGREGATOR_NODE, **kwargs)
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-
-        self._DiagnosticArray = DiagnosticArray
-        config_file = declare(self, "config_file", "", "analyzers YAML (diagnostic_aggregator's format); "
-                              "empty = config/aggregator.yaml", read_only=True) or str(DEFAULT_CONFIG)
+        config_file = declare_parameters(self, parameters.AGGREGATOR)["config_file"] or str(DEFAULT_CONFIG)
         self.config_file = config_file
         try:
             self.aggregator = diagnostic_analyzers.Aggregator(load_analyzers(config_file), time.monotonic())
@@ -110,7 +104,7 @@ class AggregatorNode(Node):
     def _publish(self) -> None:
         report = self.aggregator.report(time.monotonic())
         self.last_report = report
-        array = self._DiagnosticArray()
+        array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         array.status = [to_msg(s) for s in report.statuses]
         self.agg_pub.publish(array)

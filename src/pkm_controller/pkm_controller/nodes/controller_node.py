@@ -23,88 +23,55 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray
 from pkm_interfaces.msg import ControllerState, SingularityMargins, ToolSetpoint, ToolTrajectory
 from pkm_interfaces.srv import Halt, ResetFaults, SetEnabled
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from pkm_controller import controller_core, conversions, diagnostics, errors, topics, trajectory
+from pkm_controller import controller_core, conversions, diagnostics, machine, parameters, topics, trajectory
 from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_all, take_newest
-from pkm_controller.nodes._runner import (
-    declare,
-    declare_realtime_priority,
-    declare_watchdog_config,
-    load_geometry,
-    run_node,
-)
+from pkm_controller.nodes._runner import declare_parameters, run_node
 
-# Parameters a running controller accepts changes of; the others need a restart.
-_RUNTIME_PARAMETERS = {"command_timeout_s", "require_watchdog", "watchdog_timeout_s",
-                       "following_error_limit", "arrival_feedback_tolerance"}
 # At most this many commands are handled per period (the rest wait for the next period), so that a
 # burst cannot stretch one period.
 _MAX_COMMANDS_PER_PERIOD = 50
 
 
 class ControllerNode(Node):
-    """The IK controller. Units: m, rad, s; see the module docstring."""
+    """The IK controller. Units: m, rad, s; see the module docstring. Parameters:
+    parameters.CONTROLLER (the thresholds of the combined margin are the machine file's)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(topics.CONTROLLER_NODE, **kwargs)
-        machine_file = declare(self, "machine_file", "", "machine YAML file; empty = the default")
-        rate = declare(self, "control_rate_hz", 500.0, "control rate, Hz")
-        if not (math.isfinite(rate) and 1.0 <= rate <= 5000.0):
-            raise errors.ConfigError(f"control_rate_hz = {rate!r}: must be within [1, 5000] Hz")
+        self.lock = threading.Lock()  # the core between the loop and the executor's callbacks
+        declared = declare_parameters(self, parameters.CONTROLLER, on_change=self._apply_parameters)
+        value = declared.values
+        rate = value["control_rate_hz"]
         self.period_s = 1.0 / rate
-        self.realtime_priority = declare_realtime_priority(self)
-        defaults = controller_core.ControllerConfig()
-        limiter_defaults = trajectory.LimiterConfig()
-        watchdog_timeout = declare(self, "watchdog_timeout_s", defaults.watchdog_timeout_s,
-                                   "watchdog silence that halts motion, s")
+        self.realtime_priority: int = value["realtime_priority"]
+        self.geometry = declared.machine
         limiter = trajectory.LimiterConfig(
-            period_s=self.period_s,
-            max_feed=declare(self, "max_feed", limiter_defaults.max_feed, "maximum Cartesian feed, m/s"),
-            default_feed=declare(self, "default_feed", limiter_defaults.default_feed,
-                                 "feed when a setpoint gives 0, m/s"),
-            max_accel=declare(self, "max_accel", limiter_defaults.max_accel,
-                              "Cartesian acceleration limit, m/s^2"),
-            max_beta_rate=declare(self, "max_beta_rate", limiter_defaults.max_beta_rate,
-                                  "beta rate limit, rad/s"),
-            max_beta_accel=declare(self, "max_beta_accel", limiter_defaults.max_beta_accel,
-                                   "beta acceleration limit, rad/s^2"),
-            arrival_tolerance=declare(self, "arrival_tolerance", limiter_defaults.arrival_tolerance,
-                                      "reference within this of the goal counts as arrived, m or rad"),
-            blend_tolerance=declare(self, "blend_tolerance", 5e-4,
-                                    "streamed trajectories: distance to an intermediate waypoint at which "
-                                    "the path blends into the next one (G64-like); 0 = exact stop, m"))
+            period_s=self.period_s, max_feed=value["max_feed"], default_feed=value["default_feed"],
+            max_accel=value["max_accel"], max_beta_rate=value["max_beta_rate"],
+            max_beta_accel=value["max_beta_accel"], arrival_tolerance=value["arrival_tolerance"],
+            blend_tolerance=value["blend_tolerance"])
         self.config = controller_core.ControllerConfig(
             period_s=self.period_s,
-            command_timeout_s=declare(self, "command_timeout_s", defaults.command_timeout_s,
-                                      "refuse a setpoint whose header.stamp is older than this, s"),
-            require_watchdog=declare(self, "require_watchdog", defaults.require_watchdog,
-                                     "halt when no watchdog margins arrive within watchdog_timeout_s"),
-            watchdog_timeout_s=watchdog_timeout,
-            following_error_limit=declare(self, "following_error_limit", defaults.following_error_limit,
-                                          "feedback vs the reference at its stamp, per joint, beyond "
-                                          "which the controller faults, m"),
-            arrival_feedback_tolerance=declare(self, "arrival_feedback_tolerance",
-                                               defaults.arrival_feedback_tolerance,
-                                               "feedback within this of the reference: arrived, m"),
-            feedback_timeout_s=declare(self, "feedback_timeout_s", defaults.feedback_timeout_s,
-                                       "joint_states silence that holds the machine, s"),
-            start_enabled=declare(self, "start_enabled", defaults.start_enabled, "enable motion at start"),
-            lookahead_s=declare(self, "lookahead_s", defaults.lookahead_s,
-                                "horizon of the own monitor's look-ahead pose at the reference's speed, s"),
+            command_timeout_s=value["command_timeout_s"],
+            require_watchdog=value["require_watchdog"],
+            watchdog_timeout_s=value["watchdog_timeout_s"],
+            following_error_limit=value["following_error_limit"],
+            arrival_feedback_tolerance=value["arrival_feedback_tolerance"],
+            feedback_timeout_s=value["feedback_timeout_s"],
+            start_enabled=value["start_enabled"],
+            lookahead_s=value["lookahead_s"],
             limiter=limiter,
-            watchdog=declare_watchdog_config(self, watchdog_timeout))
-        self.geometry = load_geometry(machine_file)
+            # The machine's thresholds, with the watchdog's silence as the input timeout.
+            watchdog=machine.watchdog_config(self.geometry.thresholds, value["watchdog_timeout_s"]))
         self.core = controller_core.ControllerCore(self.config, self.geometry, base_frame=topics.BASE_FRAME)
-        self.lock = threading.Lock()  # the core between the loop and the executor's callbacks
         self.last_state: controller_core.ControllerState | None = None
         self.last_now_ns = 0
         self._plant_fault = ""
         self.rate_check = diagnostics.FrequencyStatus(rate, rate)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         stream = conversions.qos_profile(topics.STREAM_QOS)  # lossless at the control rate
         command = conversions.qos_profile(topics.COMMAND_QOS)  # no command lost, none replayed
@@ -176,20 +143,11 @@ class ControllerNode(Node):
 
     # --- parameters, services, diagnostics input (executor thread) ----------------------------
 
-    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
-        for p in params:
-            if p.name not in _RUNTIME_PARAMETERS:
-                return SetParametersResult(successful=False,
-                                           reason=f"{p.name} is read-only while running (restart the node)")
-            if p.name == "require_watchdog":
-                if not isinstance(p.value, bool):
-                    return SetParametersResult(successful=False, reason="require_watchdog must be a bool")
-            elif not (isinstance(p.value, float | int) and math.isfinite(p.value) and p.value > 0):
-                return SetParametersResult(successful=False, reason=f"{p.name} must be a positive number")
+    def _apply_parameters(self, changes: dict[str, Any]) -> None:
+        """Settable parameters (checked by their table) take effect between two periods."""
         with self.lock:
-            self.config = dataclasses.replace(self.config, **{p.name: p.value for p in params})
+            self.config = dataclasses.replace(self.config, **changes)
             self.core.config = self.config
-        return SetParametersResult(successful=True)
 
     def _on_diagnostics(self, msg: Any) -> None:
         # Each ERROR report of the plant is handed to the core once (it faults unless already

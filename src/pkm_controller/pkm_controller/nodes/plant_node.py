@@ -26,65 +26,55 @@ from typing import Any
 
 from geometry_msgs.msg import PoseStamped
 from pkm_interfaces.srv import ResetFaults
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from pkm_controller import conversions, diagnostics, errors, kinematics, plant_core, plant_model, topics
+from pkm_controller import (
+    conversions,
+    diagnostics,
+    errors,
+    kinematics,
+    parameters,
+    plant_core,
+    plant_model,
+    topics,
+)
 from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_all
-from pkm_controller.nodes._runner import declare, declare_realtime_priority, load_geometry, run_node
-
-_FAULT_PARAMETERS = ("lost_feedback", "stuck_axis", "noise_std")
+from pkm_controller.nodes._runner import declare_parameters, run_node
 
 
 class PlantNode(Node):
-    """The simulated machine. Units: m, m/s, N, s."""
+    """The simulated machine. Units: m, m/s, N, s. Parameters: parameters.PLANT (fault injection
+    settable at run time)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(topics.PLANT_NODE, **kwargs)
-        machine_file = declare(self, "machine_file", "", "machine YAML file; empty = the default")
-        rate = declare(self, "plant_rate_hz", 1000.0, "servo rate of the model (its integration step), Hz")
-        publish_rate = declare(self, "publish_rate_hz", 500.0,
-                               "rate of the loop that steps the model and publishes joint_states and "
-                               "tool_pose, Hz (<= plant_rate_hz; the model sub-steps at plant_rate_hz)")
-        command_timeout = declare(self, "command_timeout_s", 0.1,
-                                  "commands older than this bring the axes to a controlled stop, s")
-        following_limit = declare(self, "following_error_limit", 0.005,
-                                  "following error that faults an axis, m")
-        gain = declare(self, "position_gain", 200.0, "position loop gain, 1/s")
-        lag = declare(self, "drive_lag_s", 0.005, "first-order lag of the velocity loop, s")
-        resolution = declare(self, "encoder_resolution", 1e-6, "encoder resolution, m")
-        load = declare(self, "tool_load", [0.0, 0.0, 0.0],
-                       "tool load: fx N, fy N, torque about j N m")
-        lost = declare(self, "lost_feedback", False, "fault injection: publish NaN positions")
-        stuck = declare(self, "stuck_axis", -1, "fault injection: index of a stuck axis, -1 none")
-        noise = declare(self, "noise_std", 0.0, "fault injection: position noise, m")
-        seed = declare(self, "seed", 0, "seed of the noise")
-        self.realtime_priority = declare_realtime_priority(self)
-        if not (math.isfinite(rate) and 10.0 <= rate <= 10000.0):
-            raise errors.ConfigError(f"plant_rate_hz = {rate!r}: must be within [10, 10000] Hz")
+        self.lock = threading.Lock()  # the model between the loop and the executor's callbacks
+        declared = declare_parameters(self, parameters.PLANT, on_change=self._apply_faults)
+        value = declared.values
+        rate = value["plant_rate_hz"]
+        publish_rate = value["publish_rate_hz"]
+        self.realtime_priority: int = value["realtime_priority"]
         servo_period_s = 1.0 / rate
-        self.geometry = load_geometry(machine_file)
+        self.geometry = declared.machine
         self.psi = float(self.geometry.psi)
-        self.faults = plant_model.FaultInjection(lost_feedback=bool(lost), stuck_axis=int(stuck),
-                                                 noise_std=float(noise), seed=int(seed))
-        self.extrapolation_horizon_s = declare(
-            self, "extrapolation_horizon_s", 0.01,
-            "a command is extrapolated by its velocity for at most this long, s; then it is held "
-            "(a late controller near the end of a move must not drag the axes past the goal)")
-        headroom = declare(self, "drive_headroom", 1.5,
-                           "drive velocity and acceleration capability / the machine's joint limits (>= 1): "
-                           "the controller plans up to the joint limits, the drive needs room to correct")
+        self.faults = plant_model.FaultInjection(lost_feedback=value["lost_feedback"],
+                                                 stuck_axis=value["stuck_axis"],
+                                                 noise_std=value["noise_std"], seed=value["seed"])
+        self.extrapolation_horizon_s: float = value["extrapolation_horizon_s"]
+        headroom = value["drive_headroom"]
         base = plant_model.PlantConfig.from_geometry(self.geometry)
-        axes: Any = tuple(dataclasses.replace(axis, position_gain=gain, drive_lag_s=lag,
+        axes = tuple(dataclasses.replace(axis, position_gain=value["position_gain"],
+                                         drive_lag_s=value["drive_lag_s"],
                                          max_velocity=axis.max_velocity * headroom,
                                          max_acceleration=axis.max_acceleration * headroom,
-                                         encoder_resolution=resolution,
-                                         following_error_limit=following_limit)
+                                         encoder_resolution=value["encoder_resolution"],
+                                         following_error_limit=value["following_error_limit"])
                      for axis in base.axes)
-        self.config = dataclasses.replace(base, axes=axes, period_s=servo_period_s,
-                                          command_timeout_s=command_timeout,
+        load = value["tool_load"]
+        self.config = dataclasses.replace(base, axes=(axes[0], axes[1], axes[2]), period_s=servo_period_s,
+                                          command_timeout_s=value["command_timeout_s"],
                                           tool_load=(float(load[0]), float(load[1]), float(load[2])),
                                           faults=self.faults)
         centre = self.geometry.workspace.center
@@ -92,22 +82,17 @@ class PlantNode(Node):
         if ik.status != kinematics.Status.OK or ik.joints is None:
             raise errors.ConfigError(f"the workspace centre is not reachable: {ik.reason}")
         self.model = plant_model.PlantModel(self.config, self.geometry, ik.joints)
-        input_wait = declare(
-            self, "input_wait_s", 0.5,
-            "the simulation runs up to this far behind real time while it waits for commands, s")
         self.scheduler = plant_core.CommandScheduler(
             plant_core.SchedulerConfig(extrapolation_horizon_s=self.extrapolation_horizon_s,
-                                       input_wait_s=input_wait), self.model)
+                                       input_wait_s=value["input_wait_s"]), self.model)
         # Model time (s) = ROS time - t_base; commands are dated by their header stamp plus
         # time_from_start, so that after either process was descheduled the plant replays them
         # in order instead of integrating a stretch with a stale one.
         self.t_base_ns = int(self.get_clock().now().nanoseconds)
-        self.lock = threading.Lock()  # the model between the loop and the executor's callbacks
         self.known_faults: tuple[Any, ...] = ()
         self.joint_encoder = conversions.JointStateEncoder()
         self.pose_encoder = conversions.ToolPoseEncoder(self.psi)
         self.rate_check = diagnostics.FrequencyStatus(min(publish_rate, rate), min(publish_rate, rate))
-        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         stream = conversions.qos_profile(topics.STREAM_QOS)  # lossless at the plant rate
         self.joint_pub = self.create_publisher(JointState, topics.JOINT_STATES.name, stream)
@@ -128,24 +113,12 @@ class PlantNode(Node):
         """Model time (s) of a ROS time (ns)."""
         return (now_ns - self.t_base_ns) * 1e-9
 
-    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
-        changes: dict[str, Any] = {}
-        for p in params:
-            if p.name not in _FAULT_PARAMETERS:
-                return SetParametersResult(successful=False,
-                                           reason=f"{p.name} is read-only while running (restart the node)")
-            if p.name == "stuck_axis" and not (isinstance(p.value, int) and -1 <= p.value <= 2):
-                return SetParametersResult(successful=False, reason="stuck_axis must be -1, 0, 1 or 2")
-            if p.name == "noise_std" and not (isinstance(p.value, float | int) and 0 <= p.value < 0.01):
-                return SetParametersResult(successful=False, reason="noise_std must be in [0, 0.01) m")
-            if p.name == "lost_feedback" and not isinstance(p.value, bool):
-                return SetParametersResult(successful=False, reason="lost_feedback must be a bool")
-            changes[p.name] = p.value
+    def _apply_faults(self, changes: dict[str, Any]) -> None:
+        """Fault injection (the plant's settable parameters, checked by their table) at run time."""
         self.faults = dataclasses.replace(self.faults, **changes)
         with self.lock:
             self.model.set_faults(self.faults)
         self.get_logger().warning(f"fault injection now {self.faults}")
-        return SetParametersResult(successful=True)
 
     def _on_reset(self, request: Any, response: Any) -> Any:
         with self.lock:

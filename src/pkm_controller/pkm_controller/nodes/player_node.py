@@ -13,9 +13,10 @@ the whole trajectory moves with it); `restamp:=all` does it for every type that 
 std_msgs/Header, `restamp:=none` republishes the bytes untouched as `ros2 bag play` does. The
 stamp is patched in the CDR bytes (bytes 4-11 after the encapsulation header), not deserialised.
 
-Parameters: bag, rate (1.0), start_offset_s (0), loop (false), topics ([] = all), remap
-(["OLD:=NEW", ...]), restamp ("auto"), wait_for_subscribers_s (5 s: wait until every topic has a
-subscriber, since volatile samples sent before matching are lost), delay_s (0.5 s after that).
+Parameters (parameters.PLAYER, all read-only): bag, rate (1.0), start_offset_s (0), loop (false),
+topics ([] = all), remap (["OLD:=NEW", ...]), restamp ("auto"), wait_for_subscribers_s (5 s: wait
+until every topic has a subscriber, since volatile samples sent before matching are lost), delay_s
+(0.5 s after that), min_subscribers (1).
 """
 
 from __future__ import annotations
@@ -29,17 +30,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.node import Node
 
-from pkm_controller import conversions, errors, topics
+from pkm_controller import conversions, errors, parameters, topics
 from pkm_controller.bag import qos as bag_qos
 from pkm_controller.bag import schemas
 from pkm_controller.bag.reader import RawMessage, read_bag
-from pkm_controller.nodes._runner import declare
+from pkm_controller.nodes._runner import declare_parameters
 
 RESTAMP_AUTO_TYPES = frozenset({"pkm_interfaces/msg/ToolSetpoint", "pkm_interfaces/msg/ToolTrajectory"})
-RESTAMP_MODES = ("auto", "all", "none")
 REPLAY_DEPTH = 1000
 _CDR_LE = b"\x00\x01"
 _CDR_BE = b"\x00\x00"
@@ -121,35 +120,14 @@ class PlayerNode(Node):
 
     def __init__(self, name: str = "pkm_player") -> None:
         super().__init__(name)
-        string_array = ParameterType.PARAMETER_STRING_ARRAY
-        self._declare("bag", "", "the MCAP bag to play")
-        self._declare("rate", 1.0, "playback rate factor (2.0 = twice as fast)")
-        self._declare("start_offset_s", 0.0, "skip this many seconds from the bag's first message (s)")
-        self._declare("loop", False, "play the bag again and again until stopped")
-        self._declare("topics", [""], "topics to play; empty = all", kind=string_array)
-        self._declare("remap", [""], "topic remaps OLD:=NEW", kind=string_array)
-        self._declare("restamp", "auto", "rewrite header.stamp to now: auto (pkm setpoints and "
-                      "trajectories), all (every Header type), none")
-        self._declare("delay_s", 0.5, "wait this long after matching, before the first message (s)")
-        self._declare("wait_for_subscribers_s", 5.0,
-                      "wait up to this long until every topic has a subscriber (s); 0 = do not wait")
-        self._declare("min_subscribers", 1,
-                      "subscribers each topic must have before playing starts (e.g. 2 for a node "
-                      "and a recorder)")
-        self.add_on_set_parameters_callback(self._validate)
-        problem = self._check({n: self.get_parameter(n).value for n in ("bag", "rate", "start_offset_s",
-                                                                        "restamp", "delay_s", "remap")})
-        if problem:
-            raise errors.ConfigError(problem)
-        value = self.get_parameter
-        self.rate = float(value("rate").value)
-        self.loop = bool(value("loop").value)
-        self.delay_s = float(value("delay_s").value)
-        self.wait_for_subscribers_s = float(value("wait_for_subscribers_s").value)
-        self.min_subscribers = int(value("min_subscribers").value)
-        self.plan = make_plan(Path(value("bag").value), list(value("topics").value),
-                              parse_remaps(list(value("remap").value)),
-                              float(value("start_offset_s").value), str(value("restamp").value))
+        value = declare_parameters(self, parameters.PLAYER)  # every parameter fixed for the run
+        self.rate: float = value["rate"]
+        self.loop: bool = value["loop"]
+        self.delay_s: float = value["delay_s"]
+        self.wait_for_subscribers_s: float = value["wait_for_subscribers_s"]
+        self.min_subscribers: int = value["min_subscribers"]
+        self.plan = make_plan(Path(value["bag"]), list(value["topics"]), parse_remaps(list(value["remap"])),
+                              value["start_offset_s"], value["restamp"])
         recorded = {m.channel.topic: m.channel for m in self.plan.messages}
         depth_of = {spec.name: spec.qos.depth for spec in topics.MACHINE_TOPICS}
         self._publishers_by_topic: dict[str, Any] = {}
@@ -165,30 +143,6 @@ class PlayerNode(Node):
             self.get_logger().info(
                 f"playing {topic} -> {out} [{channel.type_name}] {qos.reliability}/{qos.durability}"
                 + (" (restamped)" if topic in self.plan.restamped else ""))
-
-    def _declare(self, name: str, default: Any, description: str, kind: int | None = None) -> None:
-        """Every player parameter is fixed for the run: read only."""
-        declare(self, name, default, description, read_only=True, kind=kind)
-
-    @staticmethod
-    def _check(values: dict[str, Any]) -> str:
-        if "bag" in values and not str(values["bag"]):
-            return "bag: a bag file is needed"
-        if "rate" in values and not float(values["rate"]) > 0:
-            return f"rate must be > 0, got {values['rate']}"
-        if "start_offset_s" in values and float(values["start_offset_s"]) < 0:
-            return f"start_offset_s must be >= 0 s, got {values['start_offset_s']}"
-        if "delay_s" in values and float(values["delay_s"]) < 0:
-            return f"delay_s must be >= 0 s, got {values['delay_s']}"
-        if "min_subscribers" in values and int(values["min_subscribers"]) < 1:
-            return f"min_subscribers must be >= 1, got {values['min_subscribers']}"
-        if "restamp" in values and values["restamp"] not in RESTAMP_MODES:
-            return f"restamp must be one of {', '.join(RESTAMP_MODES)}, got {values['restamp']!r}"
-        return ""
-
-    def _validate(self, parameters: list[Any]) -> SetParametersResult:
-        problem = self._check({p.name: p.value for p in parameters})
-        return SetParametersResult(successful=not problem, reason=problem)
 
     def play(self, keep_going: Any) -> int:
         """Publish the plan (again and again with loop) while keep_going(); returns the count."""

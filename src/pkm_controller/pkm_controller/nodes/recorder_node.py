@@ -12,8 +12,8 @@ recording subscriptions sit in a callback group that the executor never executes
 thread takes their raw CDR samples directly (`take_message`) in a tight loop, a few microseconds
 each; the executor only runs the graph poll and the parameter services.
 
-Parameters: output_path (""), run_name ("run"), topics ([] = topics.MACHINE_TOPICS, ["*"] = every
-topic), flush_period_s (0.2 s), chunk_size (262144 bytes).
+Parameters (parameters.RECORDER, all read-only): output_path (""), run_name ("run"), topics ([] =
+topics.MACHINE_TOPICS, ["*"] = every topic), flush_period_s (0.2 s), chunk_size (262144 bytes).
 Prints `recording to <path>` on stdout once the bag is open (the launcher of `./pkm up` reads it).
 """
 
@@ -30,15 +30,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.node import Node
 
-from pkm_controller import conversions, errors, topics
+from pkm_controller import conversions, errors, parameters, topics
 from pkm_controller.bag import qos as bag_qos
 from pkm_controller.bag import schemas
-from pkm_controller.bag.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagWriter
+from pkm_controller.bag.writer import BagWriter
 from pkm_controller.nodes._realtime import TakenByLoop, never_called
-from pkm_controller.nodes._runner import declare
+from pkm_controller.nodes._runner import declare_parameters
 
 GRAPH_POLL_PERIOD_S = 0.5
 DRAIN_IDLE_SLEEP_S = 0.005
@@ -81,30 +80,17 @@ class RecorderNode(Node):
 
     def __init__(self) -> None:
         super().__init__(topics.RECORDER_NODE)
-        declare(self, "output_path", "", "bag file; empty = bags/<UTC time>_<run_name>.mcap",
-                      read_only=True)
-        declare(self, "run_name", "run", "run name used in the default bag file name", read_only=True)
-        declare(self, "topics", [""], "topics to record; empty = the machine's topics, ['*'] = all",
-                      read_only=True, kind=ParameterType.PARAMETER_STRING_ARRAY)
-        declare(self, "flush_period_s", DEFAULT_FLUSH_PERIOD_S,
-                      "period of flush + fsync (s): bounds what a crash loses", read_only=True)
-        declare(self, "chunk_size", DEFAULT_CHUNK_SIZE, "uncompressed bytes per MCAP chunk at most",
-                      read_only=True)
-        self.add_on_set_parameters_callback(self._validate)
-        problem = self._validate_values({n: self.get_parameter(n).value for n in
-                                         ("flush_period_s", "chunk_size", "run_name", "topics")})
-        if problem:
-            raise errors.ConfigError(problem)
-        requested = [t for t in self.get_parameter("topics").value if t]
+        declared = declare_parameters(self, parameters.RECORDER)  # all fixed for the run
+        requested = [t for t in declared["topics"] if t]
         self._record_all = requested == ["*"]
         self._wanted = ([] if self._record_all else
                         [(t if t.startswith("/") else "/" + t) for t in requested]
                         or [spec.name for spec in topics.MACHINE_TOPICS])
         self._known_types = {spec.name: spec.type for spec in topics.MACHINE_TOPICS}
-        output = self.get_parameter("output_path").value
-        self.path = Path(output) if output else default_bag_path(self.get_parameter("run_name").value)
-        self.writer = BagWriter(self.path, chunk_size=int(self.get_parameter("chunk_size").value))
-        self.writer.start_periodic_flush(float(self.get_parameter("flush_period_s").value))
+        output = declared["output_path"]
+        self.path = Path(output) if output else default_bag_path(declared["run_name"])
+        self.writer = BagWriter(self.path, chunk_size=declared["chunk_size"])
+        self.writer.start_periodic_flush(declared["flush_period_s"])
         self._recording: dict[str, Any] = {}
         self._drain_group = TakenByLoop()
         # (subscription, channel id) pairs; replaced, never mutated, so the drain thread can
@@ -118,26 +104,6 @@ class RecorderNode(Node):
         self._subscribe_known_topics()
         self._poll_graph()
         self._graph_timer = self.create_timer(GRAPH_POLL_PERIOD_S, self._poll_graph)
-
-    # --- parameters -----------------------------------------------------------------------
-
-    @staticmethod
-    def _validate_values(values: dict[str, Any]) -> str:
-        if "flush_period_s" in values and not 0.0 < float(values["flush_period_s"]) <= 10.0:
-            return f"flush_period_s must be in (0, 10] s, got {values['flush_period_s']}"
-        if "chunk_size" in values and int(values["chunk_size"]) < 1024:
-            return f"chunk_size must be >= 1024 bytes, got {values['chunk_size']}"
-        if "run_name" in values and not str(values["run_name"]).strip():
-            return "run_name must not be empty"
-        if "topics" in values:
-            names = [t for t in values["topics"] if t]
-            if "*" in names and names != ["*"]:
-                return "topics: '*' (all topics) cannot be combined with topic names"
-        return ""
-
-    def _validate(self, parameters: list[Any]) -> SetParametersResult:
-        problem = self._validate_values({p.name: p.value for p in parameters})
-        return SetParametersResult(successful=not problem, reason=problem)
 
     # --- graph ----------------------------------------------------------------------------
 

@@ -21,38 +21,26 @@ from pkm_interfaces.msg import ControllerState, SingularityMargins
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from pkm_controller import conversions, diagnostics, safety, topics, watchdog_core
+from pkm_controller import conversions, diagnostics, machine, parameters, safety, topics, watchdog_core
 from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_all
-from pkm_controller.nodes._runner import (
-    declare,
-    declare_realtime_priority,
-    declare_watchdog_config,
-    load_geometry,
-    run_node,
-)
+from pkm_controller.nodes._runner import declare_parameters, run_node
 
 
 class WatchdogNode(Node):
-    """The singularity watchdog. Units: m, rad, s; margins dimensionless."""
+    """The singularity watchdog. Units: m, rad, s; margins dimensionless. Parameters:
+    parameters.WATCHDOG (the thresholds are the machine file's, read-only)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(topics.WATCHDOG_NODE, **kwargs)
-        machine_file = declare(self, "machine_file", "", "machine YAML file; empty = the default")
-        rate = declare(self, "loop_rate_hz", 500.0,
-                       "rate of the loop that takes and evaluates every sample (the control rate), Hz")
-        self.period_s = 1.0 / rate
-        self.realtime_priority = declare_realtime_priority(self)
-        stale_s = declare(self, "stale_timeout_s", safety.WatchdogConfig().stale_timeout_s,
-                          "an input silent for longer than this is STALE, s")
-        self.config = declare_watchdog_config(self, stale_s)
-        lookahead_s = declare(self, "lookahead_s", 0.02,
-                              "horizon of the look-ahead pose that tells approaching from leaving, s")
-        stale_rate = declare(self, "stale_publish_rate_hz", 50.0,
-                             "rate of STALE_INPUT margins while an input is stale, Hz")
-        self.stale_period_ns = round(1e9 / stale_rate)
+        declared = declare_parameters(self, parameters.WATCHDOG)  # nothing settable while running
+        value = declared.values
+        self.period_s = 1.0 / value["loop_rate_hz"]
+        self.realtime_priority: int = value["realtime_priority"]
+        self.geometry = declared.machine
+        self.config = machine.watchdog_config(self.geometry.thresholds, value["stale_timeout_s"])
+        self.stale_period_ns = round(1e9 / value["stale_publish_rate_hz"])
         self._next_stale_check_ns = 0
-        self.geometry = load_geometry(machine_file)
-        self.core = watchdog_core.WatchdogCore(self.geometry, self.config, lookahead_s)
+        self.core = watchdog_core.WatchdogCore(self.geometry, self.config, value["lookahead_s"])
         self.encoders = {source: conversions.MarginsEncoder(source, self.geometry.thresholds, self.config)
                          for source in (watchdog_core.COMMANDED, watchdog_core.MEASURED)}
         stream = conversions.qos_profile(topics.STREAM_QOS)  # lossless at the control rate
