@@ -1,4 +1,3 @@
-# mypy: disable-error-code="no-untyped-call,attr-defined"
 """Every conversion between ROS messages and the core's plain types, and QosSpec -> QoSProfile.
 
 The nodes stay thin: they call these functions and never build messages field by field
@@ -13,17 +12,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import SupportsInt
 
 from builtin_interfaces.msg import Duration as DurationMsg
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import PoseStamped
+from pkm_interfaces.msg import ControllerState, SingularityMargins, ToolSetpoint, ToolTrajectory, ToolWaypoint
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pkm_controller import cdr, controller_core, topics
 from pkm_controller.bag.qos import QosProfileData
-from pkm_controller.kinematics import Vec3
+from pkm_controller.kinematics import Margins, Thresholds, Vec3
+from pkm_controller.safety import WatchdogConfig
+from pkm_controller.watchdog_core import MarginReport
 
 CONTROL_INPUT_QOS = topics.QosSpec(
     True, 5, False,
@@ -93,16 +96,14 @@ def same_stamp(a: TimeMsg, b: TimeMsg) -> bool:
 
 # --- tool space -------------------------------------------------------------------------------
 
-def setpoint_pose(msg: object) -> Vec3:
+def setpoint_pose(msg: ToolSetpoint | ToolWaypoint) -> Vec3:
     """(x, y, beta) of a pkm_interfaces/ToolSetpoint or ToolWaypoint (m, m, rad)."""
     return (float(msg.x), float(msg.y), float(msg.beta))
 
 
 def make_setpoint(x: float, y: float, beta: float, *, feed: float, stamp: TimeMsg,
-                  frame_id: str = topics.BASE_FRAME) -> object:
+                  frame_id: str = topics.BASE_FRAME) -> ToolSetpoint:
     """A pkm_interfaces/ToolSetpoint (m, m, rad, feed m/s; 0 = the controller's default)."""
-    from pkm_interfaces.msg import ToolSetpoint
-
     msg = ToolSetpoint()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
@@ -111,10 +112,8 @@ def make_setpoint(x: float, y: float, beta: float, *, feed: float, stamp: TimeMs
 
 
 def make_trajectory(waypoints: Sequence[tuple[float, float, float, float, float]], *,
-                    stamp: TimeMsg, frame_id: str = topics.BASE_FRAME) -> object:
+                    stamp: TimeMsg, frame_id: str = topics.BASE_FRAME) -> ToolTrajectory:
     """A pkm_interfaces/ToolTrajectory from (time_from_start s, x m, y m, beta rad, feed m/s)."""
-    from pkm_interfaces.msg import ToolTrajectory, ToolWaypoint
-
     msg = ToolTrajectory()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
@@ -224,13 +223,11 @@ def command_point(msg: JointTrajectory) -> tuple[Vec3, Vec3] | None:
 
 # --- margins ----------------------------------------------------------------------------------
 
-def margins_message(*, stamp: TimeMsg, source: str, pose: Vec3, margins: object | None,
-                    margin: float, binding: str, thresholds: object, watchdog: object,
-                    velocity_scale: float, status: int, reason: str) -> object:
+def margins_message(*, stamp: TimeMsg, source: str, pose: Vec3, margins: Margins | None,
+                    margin: float, binding: str, thresholds: Thresholds, watchdog: WatchdogConfig,
+                    velocity_scale: float, status: int, reason: str) -> SingularityMargins:
     """A pkm_interfaces/SingularityMargins from kinematics.Margins (or None: fields NaN),
     kinematics.Thresholds and safety.WatchdogConfig."""
-    from pkm_interfaces.msg import SingularityMargins
-
     msg = SingularityMargins()
     msg.header.stamp = stamp
     msg.header.frame_id = topics.BASE_FRAME
@@ -255,11 +252,11 @@ def margins_message(*, stamp: TimeMsg, source: str, pose: Vec3, margins: object 
 
 # --- diagnostics ------------------------------------------------------------------------------
 
-def diagnostic_level(msg_level: object) -> int:
+def diagnostic_level(msg_level: bytes | bytearray | SupportsInt) -> int:
     """DiagnosticStatus.level as an int (rclpy gives a one-byte bytes object)."""
     if isinstance(msg_level, bytes | bytearray):
         return int(msg_level[0]) if msg_level else 0
-    return int(msg_level)  # type: ignore[call-overload, no-any-return]
+    return int(msg_level)
 
 
 # --- CDR bytes of the hot path (raw subscriptions and publishers) -----------------------------
@@ -355,7 +352,7 @@ def joint_command_cdr(stamp_ns: int, positions: Vec3, velocities: Vec3, period_s
     return _JOINT_COMMAND.encode(stamp_ns, positions, velocities, round(period_s * 1e9))
 
 
-def fill_controller_state(msg: object, state: controller_core.ControllerState) -> object:
+def fill_controller_state(msg: ControllerState, state: controller_core.ControllerState) -> ControllerState:
     """Fill a typed pkm_interfaces/ControllerState (new or reused) with the core's state; the typed
     twin of controller_state_cdr (the machine publishes the bytes; benchmarks compare the two)."""
     msg.header.stamp = ns_to_time(state.stamp_ns)
@@ -416,7 +413,7 @@ _NAN_MARGINS = dict.fromkeys(("lambda_1", "lambda_2", "det_a", "serial_1", "seri
 class MarginsEncoder:
     """CDR of the watchdog's SingularityMargins of one source, with the thresholds in force."""
 
-    def __init__(self, source: str, thresholds: object, watchdog: object) -> None:
+    def __init__(self, source: str, thresholds: Thresholds, watchdog: WatchdogConfig) -> None:
         self._encoder = cdr.SingularityMarginsEncoder(topics.BASE_FRAME, source)
         self._limits = dict(
             lambda_min=float(thresholds.lambda_min), lambda_max=float(thresholds.lambda_max),
@@ -425,8 +422,8 @@ class MarginsEncoder:
             halt_threshold=float(watchdog.halt_threshold),
             leaving_multiplier=float(watchdog.leaving_multiplier))
 
-    def encode(self, report: object) -> bytes:
-        """report: a watchdog_core.MarginReport."""
+    def encode(self, report: MarginReport) -> bytes:
+        """CDR of one of the watchdog's reports."""
         m = report.margins
         values = _NAN_MARGINS if m is None else dict(
             lambda_1=m.lambda_1, lambda_2=m.lambda_2, det_a=m.det_a, serial_1=m.serial_1,

@@ -20,9 +20,9 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
 
 from pkm_controller import topics
 from pkm_controller.conversions import qos_profile
@@ -216,19 +216,19 @@ class Updater:
 
     PERIOD_PARAMETER = DIAGNOSTIC_PERIOD.name
 
-    def __init__(self, node: object, hardware_id: str, period_s: float = DIAGNOSTIC_PERIOD_S) -> None:
+    def __init__(self, node: Node, hardware_id: str, period_s: float = DIAGNOSTIC_PERIOD_S) -> None:
         self._node = node
         self.hardware_id = hardware_id
         self._tasks: list[tuple[str, Task]] = []
         self._lock = threading.Lock()  # force_update may come from another thread than the timer
         self.period_s = self._declare_period(period_s)
         # diagnostic_updater's publisher QoS: keep last 1, reliable, volatile.
-        self._publisher = node.create_publisher(  # type: ignore[attr-defined]
+        self._publisher = node.create_publisher(
             DiagnosticArray, topics.DIAGNOSTICS.name, qos_profile(topics.DIAGNOSTIC_UPDATER_QOS))
-        self._timer = node.create_timer(self.period_s, self.update)  # type: ignore[attr-defined]
+        self._timer = node.create_timer(self.period_s, self.update)
 
     def _declare_period(self, default_s: float) -> float:
-        node: Any = self._node
+        node = self._node
         spec = DIAGNOSTIC_PERIOD
         if node.has_parameter(spec.name):  # declared with the node's table (or by a first Updater)
             value = node.get_parameter(spec.name).value
@@ -273,7 +273,7 @@ class Updater:
         self._publish(results)
 
     def _publish(self, results: list[tuple[str, StatusBuilder]]) -> None:
-        node: Any = self._node
+        node = self._node
         node_name = node.get_name()
         array = DiagnosticArray()
         array.header.stamp = node.get_clock().now().to_msg()

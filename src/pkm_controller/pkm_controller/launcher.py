@@ -1,4 +1,3 @@
-# mypy: disable-error-code="no-untyped-call,attr-defined"
 """`./pkm up`: start the machine's nodes, wait until each is up, stop them all cleanly.
 
 Each node runs in its own process by default (`python -m pkm_controller.nodes.<x>_node --ros-args
@@ -33,7 +32,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.utilities import try_shutdown
+
 from pkm_controller import errors, topics
+from pkm_controller.conversions import qos_profile
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 CONFIG_DIR = PACKAGE_DIR.parent / "config"
@@ -185,22 +191,19 @@ class Launcher:
 
     def wait_ready(self, timeout_s: float = 20.0) -> None:
         """Block until every node is up; raise RosEnvironmentError naming the ones that are not."""
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-
-        from pkm_controller.conversions import qos_profile
-
         waiting = {n for c in self.children for n in c.nodes if n != topics.RECORDER_NODE}
         seen: set[str] = set()
-        context = rclpy.Context()
+        context = Context()
         rclpy.init(context=context)
         try:
             probe = rclpy.create_node("pkm_launcher_probe", context=context)
-            probe.create_subscription(
-                DiagnosticArray, topics.DIAGNOSTICS.name,
-                lambda msg: seen.update(s.name.split(":")[0] for s in msg.status),
-                qos_profile(topics.DIAGNOSTICS.qos))
-            executor = rclpy.executors.SingleThreadedExecutor(context=context)
+
+            def on_diagnostics(msg: DiagnosticArray) -> None:
+                seen.update(s.name.split(":")[0] for s in msg.status)
+
+            probe.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, on_diagnostics,
+                                      qos_profile(topics.DIAGNOSTICS.qos))
+            executor = SingleThreadedExecutor(context=context)
             executor.add_node(probe)
             deadline = time.monotonic() + timeout_s
             recorder = any(topics.RECORDER_NODE in c.nodes for c in self.children)
@@ -219,7 +222,7 @@ class Launcher:
                 missing.append(topics.RECORDER_NODE)
             raise errors.RosEnvironmentError(f"not up within {timeout_s:g} s: {', '.join(missing)}")
         finally:
-            rclpy.try_shutdown(context=context)
+            try_shutdown(context=context)
 
     # --- stop --------------------------------------------------------------------------------
 

@@ -169,6 +169,7 @@ def message_class(type_name: str) -> type:
     package, namespace, name = split_type_name(type_name)
     try:
         module = importlib.import_module(f"{package}.{namespace}")
-        return getattr(module, name)  # type: ignore[no-any-return]
+        cls: type = getattr(module, name)
+        return cls
     except (ImportError, AttributeError) as error:
         raise errors.InputError(f"message type {type_name} is not installed: {error}") from error

@@ -1,4 +1,3 @@
-# mypy: disable-error-code="no-untyped-call"
 """The machine's real-time path: a loop thread on absolute deadlines that reads, steps, writes.
 
 Measured here (rclpy 7.1.6, 2 cores; README "Benchmarks"): rclpy's executor costs tens of

@@ -17,8 +17,10 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.utilities import try_shutdown
 
 from pkm_controller.errors import ConfigError
 from pkm_controller.kinematics import Geometry
@@ -27,6 +29,19 @@ from pkm_controller.nodes._realtime import HELPER_PRIORITY_OFFSET, ControlLoop, 
 from pkm_controller.parameters import ANY, MACHINE_FILE, ParameterSpec, ParameterTable
 
 GIL_SWITCH_INTERVAL_S = 1e-4
+
+
+class PkmNode(Node):
+    """The base of the pkm nodes: rclpy's Node with the annotations its get_logger and
+    destroy_node lack, so that the nodes type-check strictly without an ignore at each call (the
+    calls below are the ones pyproject.toml's untyped_calls_exclude lets through)."""
+
+    def get_logger(self) -> RcutilsLogger:
+        logger: RcutilsLogger = Node.get_logger(self)
+        return logger
+
+    def destroy_node(self) -> None:
+        Node.destroy_node(self)
 
 
 def start_loop(nodes: Sequence[Node], name: str) -> ControlLoop | None:
@@ -90,7 +105,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
             if close is not None:
                 close()
             node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
 
 
 # --------------------------------------------------------------------------------------------

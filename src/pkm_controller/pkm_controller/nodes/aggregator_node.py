@@ -1,4 +1,3 @@
-# mypy: disable-error-code="no-untyped-call,attr-defined"
 """Diagnostic aggregator node (pkm_diagnostic_aggregator), as ROS 2's diagnostic_aggregator.
 
 Subscribes to /diagnostics, feeds every status to diagnostic_analyzers.Aggregator (the analyzers
@@ -23,10 +22,9 @@ from typing import Any
 
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.node import Node
 
 from pkm_controller import conversions, diagnostic_analyzers, diagnostics, errors, parameters, topics
-from pkm_controller.nodes._runner import declare_parameters, run_node
+from pkm_controller.nodes._runner import PkmNode, declare_parameters, run_node
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "config" / "aggregator.yaml"
 
@@ -65,7 +63,7 @@ def to_msg(status: diagnostic_analyzers.Status) -> Any:
     return msg
 
 
-class AggregatorNode(Node):
+class AggregatorNode(PkmNode):
     """Thin: subscribe, feed the pure aggregator, publish."""
 
     def __init__(self, **kwargs: Any) -> None:

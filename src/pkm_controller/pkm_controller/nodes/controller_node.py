@@ -1,4 +1,3 @@
-# mypy: disable-error-code="no-untyped-call,attr-defined"
 """IK controller node (pkm_controller): tool setpoints and trajectories -> joint commands.
 
 The decisions are in controller_core.ControllerCore; this node keeps the parameters, converts
@@ -23,20 +22,19 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray
 from pkm_interfaces.msg import ControllerState, SingularityMargins, ToolSetpoint, ToolTrajectory
 from pkm_interfaces.srv import Halt, ResetFaults, SetEnabled
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from pkm_controller import controller_core, conversions, diagnostics, machine, parameters, topics, trajectory
 from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_all, take_newest
-from pkm_controller.nodes._runner import declare_parameters, run_node
+from pkm_controller.nodes._runner import PkmNode, declare_parameters, run_node
 
 # At most this many commands are handled per period (the rest wait for the next period), so that a
 # burst cannot stretch one period.
 _MAX_COMMANDS_PER_PERIOD = 50
 
 
-class ControllerNode(Node):
+class ControllerNode(PkmNode):
     """The IK controller. Units: m, rad, s; see the module docstring. Parameters:
     parameters.CONTROLLER (the thresholds of the combined margin are the machine file's)."""
 

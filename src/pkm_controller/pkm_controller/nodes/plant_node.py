@@ -1,4 +1,3 @@
-# mypy: disable-error-code="no-untyped-call,attr-defined"
 """Simulated plant node (pkm_plant): three prismatic servo axes plus the mechanism.
 
 Every period of its loop (publish_rate_hz, the machine's control rate) the node takes every
@@ -26,7 +25,6 @@ from typing import Any
 
 from geometry_msgs.msg import PoseStamped
 from pkm_interfaces.srv import ResetFaults
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -41,10 +39,10 @@ from pkm_controller import (
     topics,
 )
 from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_all
-from pkm_controller.nodes._runner import declare_parameters, run_node
+from pkm_controller.nodes._runner import PkmNode, declare_parameters, run_node
 
 
-class PlantNode(Node):
+class PlantNode(PkmNode):
     """The simulated machine. Units: m, m/s, N, s. Parameters: parameters.PLANT (fault injection
     settable at run time)."""
 
@@ -77,6 +75,9 @@ class PlantNode(Node):
                                           command_timeout_s=value["command_timeout_s"],
                                           tool_load=(float(load[0]), float(load[1]), float(load[2])),
                                           faults=self.faults)
+        if self.geometry.workspace is None:
+            raise errors.ConfigError(f"machine '{self.geometry.name}' has no useful workspace square, "
+                                     "whose centre the plant starts at")
         centre = self.geometry.workspace.center
         ik = kinematics.inverse_kinematics(self.geometry, centre[0], centre[1], 0.0)
         if ik.status != kinematics.Status.OK or ik.joints is None:

@@ -21,22 +21,23 @@ until every topic has a subscriber, since volatile samples sent before matching 
 
 from __future__ import annotations
 
-# rclpy ships partial type hints (untyped Node methods, names not re-exported from rclpy).
-# mypy: disable-error-code="no-untyped-call,attr-defined"
 import struct
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rclpy.node import Node
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.utilities import ok, try_shutdown
 
 from pkm_controller import conversions, errors, parameters, topics
 from pkm_controller.bag import qos as bag_qos
 from pkm_controller.bag import schemas
 from pkm_controller.bag.reader import RawMessage, read_bag
-from pkm_controller.nodes._runner import declare_parameters
+from pkm_controller.nodes._runner import PkmNode, declare_parameters
 
 RESTAMP_AUTO_TYPES = frozenset({"pkm_interfaces/msg/ToolSetpoint", "pkm_interfaces/msg/ToolTrajectory"})
 REPLAY_DEPTH = 1000
@@ -115,7 +116,7 @@ def make_plan(bag: Path, selected: list[str], remaps: dict[str, str], start_offs
 
 
 
-class PlayerNode(Node):
+class PlayerNode(PkmNode):
     """Plays one bag; `play()` returns the number of messages published."""
 
     def __init__(self, name: str = "pkm_player") -> None:
@@ -144,10 +145,8 @@ class PlayerNode(Node):
                 f"playing {topic} -> {out} [{channel.type_name}] {qos.reliability}/{qos.durability}"
                 + (" (restamped)" if topic in self.plan.restamped else ""))
 
-    def play(self, keep_going: Any) -> int:
+    def play(self, keep_going: Callable[[], bool]) -> int:
         """Publish the plan (again and again with loop) while keep_going(); returns the count."""
-        import rclpy
-
         published = 0
         # Volatile topics: a message published before discovery matched a subscriber is gone for
         # it. Wait (bounded) until every publisher has min_subscribers subscribers, then the delay.
@@ -171,7 +170,7 @@ class PlayerNode(Node):
                     if wait <= 0 or not keep_going():
                         break
                     time.sleep(min(wait, 0.05))
-                if not keep_going() or not rclpy.ok():
+                if not keep_going() or not ok():
                     return published
                 topic = message.channel.topic
                 data = message.data
@@ -187,15 +186,12 @@ class PlayerNode(Node):
 def main(args: list[str] | None = None, *, raise_errors: bool = False) -> int:
     """Play the bag named by the `bag` parameter; 0 when done. With raise_errors (the CLI),
     PkmError propagates instead of exit code 2."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
     rclpy.init(args=args)
     node: PlayerNode | None = None
     code = 0
     try:
         node = PlayerNode()
-        count = node.play(rclpy.ok)
+        count = node.play(ok)
         time.sleep(0.3)  # let reliable samples reach late acknowledgers before the writers go
         print(f"replayed {count} messages from {node.get_parameter('bag').value}", flush=True)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -208,7 +204,7 @@ def main(args: list[str] | None = None, *, raise_errors: bool = False) -> int:
     finally:
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
     return code
 
 

@@ -19,8 +19,6 @@ Prints `recording to <path>` on stdout once the bag is open (the launcher of `./
 
 from __future__ import annotations
 
-# rclpy ships partial type hints (untyped Node methods, names not re-exported from rclpy).
-# mypy: disable-error-code="no-untyped-call,attr-defined"
 import datetime
 import os
 import signal
@@ -30,14 +28,16 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rclpy.node import Node
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.utilities import ok, try_shutdown
 
 from pkm_controller import conversions, errors, parameters, topics
 from pkm_controller.bag import qos as bag_qos
 from pkm_controller.bag import schemas
 from pkm_controller.bag.writer import BagWriter
 from pkm_controller.nodes._realtime import TakenByLoop, never_called
-from pkm_controller.nodes._runner import declare_parameters
+from pkm_controller.nodes._runner import PkmNode, declare_parameters
 
 GRAPH_POLL_PERIOD_S = 0.5
 DRAIN_IDLE_SLEEP_S = 0.005
@@ -75,7 +75,7 @@ def _hash_text(type_hash: Any) -> str:
     return "RIHS01_" + value.hex()
 
 
-class RecorderNode(Node):
+class RecorderNode(PkmNode):
     """Records topics into one bag; `close()` finalises it."""
 
     def __init__(self) -> None:
@@ -217,9 +217,6 @@ class RecorderNode(Node):
 def main(args: list[str] | None = None, *, duration_s: float = 0.0, raise_errors: bool = False) -> int:
     """Run the recorder until SIGINT/SIGTERM (or for duration_s > 0 seconds); 0 when the bag
     was finalised. With raise_errors (the CLI), PkmError propagates instead of exit code 2."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-
     rclpy.init(args=args)
     node: RecorderNode | None = None
     code = 0
@@ -228,14 +225,14 @@ def main(args: list[str] | None = None, *, duration_s: float = 0.0, raise_errors
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         deadline = time.monotonic() + duration_s if duration_s > 0 else None
-        while rclpy.ok() and (deadline is None or time.monotonic() < deadline):
+        while ok() and (deadline is None or time.monotonic() < deadline):
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError as error:
         # SIGTERM can shut the context down while the executor builds its wait set (RCLError,
         # a RuntimeError): that is a shutdown like any other, unless the context is still valid.
-        if rclpy.ok():
+        if ok():
             raise
         del error
     except errors.PkmError as error:
@@ -255,7 +252,7 @@ def main(args: list[str] | None = None, *, duration_s: float = 0.0, raise_errors
                 print(f"pkm_recorder: error while closing: {error}", file=sys.stderr, flush=True)
                 code = 2
             node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
     return code
 
 

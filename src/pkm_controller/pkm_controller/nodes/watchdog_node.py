@@ -1,4 +1,3 @@
-# mypy: disable-error-code="no-untyped-call,attr-defined"
 """Singularity watchdog node (pkm_watchdog).
 
 The decisions are in watchdog_core.WatchdogCore. Every period of its loop (the machine's control
@@ -18,15 +17,14 @@ import time
 from typing import Any
 
 from pkm_interfaces.msg import ControllerState, SingularityMargins
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from pkm_controller import conversions, diagnostics, machine, parameters, safety, topics, watchdog_core
 from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_all
-from pkm_controller.nodes._runner import declare_parameters, run_node
+from pkm_controller.nodes._runner import PkmNode, declare_parameters, run_node
 
 
-class WatchdogNode(Node):
+class WatchdogNode(PkmNode):
     """The singularity watchdog. Units: m, rad, s; margins dimensionless. Parameters:
     parameters.WATCHDOG (the thresholds are the machine file's, read-only)."""
 
