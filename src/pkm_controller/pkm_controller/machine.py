@@ -52,6 +52,7 @@ from pkm_controller.kinematics import (
     Geometry,
     JointLimits,
     Thresholds,
+    Vec3,
     Workspace,
 )
 from pkm_controller.part_program import WORK_OFFSET_CODES
@@ -135,11 +136,11 @@ class _Reader:
         return (self.number(value[0], f"{field}[0]"), self.number(value[1], f"{field}[1]"))
 
 
-def _work_offsets(read: _Reader, raw: object) -> dict[str, tuple[float, float, float]]:
+def _work_offsets(read: _Reader, raw: object) -> dict[str, Vec3]:
     if raw is None:
         return {}
     table = read.mapping(raw, "work_offsets", WORK_OFFSET_CODES, WORK_OFFSET_CODES)
-    offsets: dict[str, tuple[float, float, float]] = {}
+    offsets: dict[str, Vec3] = {}
     for code, value in table.items():
         field = f"work_offsets.{code}"
         if not isinstance(value, list) or len(value) != 3:
@@ -204,30 +205,30 @@ def _parse(data: object, source: str) -> Geometry:
         raise read.fail("<machine>", None, str(error)) from None
 
 
+def _read(path: str | os.PathLike[str] | None) -> tuple[str, str]:
+    """(text, source name) of a machine file (None: the default file); MachineFileError when it
+    cannot be read."""
+    file_path = default_machine_path() if path is None else Path(path)
+    source = str(file_path)
+    try:
+        return file_path.read_text(encoding="utf-8"), source
+    except OSError as error:
+        raise MachineFileError(source, "<file>", source, f"cannot read: {error.strerror}") from None
+
+
 def load_machine(path: str | os.PathLike[str] | None = None) -> Geometry:
     """The Geometry of a machine file (None: the default file, see `default_machine_path`).
 
     Raises MachineFileError naming the file, the field and the bad value.
     """
-    file_path = default_machine_path() if path is None else Path(path)
-    source = str(file_path)
-    try:
-        text = file_path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise MachineFileError(source, "<file>", source, f"cannot read: {error.strerror}") from None
-    return parse_machine(text, source)
+    return parse_machine(*_read(path))
 
 
-def load_work_offsets(path: str | os.PathLike[str] | None = None) -> dict[str, tuple[float, float, float]]:
+def load_work_offsets(path: str | os.PathLike[str] | None = None) -> dict[str, Vec3]:
     """The G-code work offsets of a machine file (None: the default file): coordinate system
     ("G54" ... "G59.3") -> origin (x m, y m, beta rad) in pkm_base; {} when the file gives none.
     The whole file is validated (MachineFileError names the file, the field and the value)."""
-    file_path = default_machine_path() if path is None else Path(path)
-    source = str(file_path)
-    try:
-        text = file_path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise MachineFileError(source, "<file>", source, f"cannot read: {error.strerror}") from None
+    text, source = _read(path)
     parse_machine(text, source)
     data = yaml.safe_load(text)
     return _work_offsets(_Reader(source), data.get("work_offsets") if isinstance(data, dict) else None)
