@@ -123,6 +123,10 @@ def test_the_combined_margin_thresholds_are_the_machines():
     g = parse_machine(yaml.safe_dump(data))
     assert (g.thresholds.decelerate_threshold, g.thresholds.halt_threshold) == (0.4, 0.2)
     assert parse_machine(dump_machine(g)) == g
+    # Values of full precision too (the comment after a long value stays a comment).
+    data["thresholds"].update(decelerate_threshold=0.6482207992958477, halt_threshold=0.38463118112349516)
+    g = parse_machine(yaml.safe_dump(data))
+    assert parse_machine(dump_machine(g)) == g
 
 
 def test_the_combined_margin_thresholds_follow_the_watchdogs_rules():

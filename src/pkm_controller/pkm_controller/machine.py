@@ -285,7 +285,7 @@ def dump_machine(geometry: Geometry, comment: str = "") -> str:
     lines.append("thresholds:   # dimensionless")
     for key, comment in _THRESHOLD_COMMENTS.items():
         entry = f"  {key}: {_num(getattr(t, key))}"
-        lines.append(f"{entry:<36}# {comment}" if comment else entry)
+        lines.append(f"{entry:<35} # {comment}" if comment else entry)  # YAML needs a space before #
     if g.joint_limits is None:
         lines.append("joint_limits: null")
     else:
