@@ -217,7 +217,9 @@ def test_pause_waits_for_enter_on_a_terminal_only(monkeypatch: pytest.MonkeyPatc
 
 
 def test_controller_limits_come_from_the_controller_parameters() -> None:
-    limiter, watchdog = controller_limits()
+    from pkm_controller.machine import load_machine
+
+    limiter, watchdog = controller_limits(load_machine(None).thresholds)
     assert (limiter.max_feed, limiter.default_feed, limiter.max_accel) == (0.2, 0.05, 1.0)
     assert limiter.blend_tolerance == 5e-4 and watchdog.halt_threshold == 0.03
 

@@ -1,4 +1,3 @@
-# mypy: disable-error-code="no-untyped-call,attr-defined"
 """Every conversion between ROS messages and the core's plain types, and QosSpec -> QoSProfile.
 
 The nodes stay thin: they call these functions and never build messages field by field
@@ -13,19 +12,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import SupportsInt
 
 from builtin_interfaces.msg import Duration as DurationMsg
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import PoseStamped
+from pkm_interfaces.msg import ControllerState, SingularityMargins, ToolSetpoint, ToolTrajectory, ToolWaypoint
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pkm_controller import cdr, controller_core, topics
 from pkm_controller.bag.qos import QosProfileData
-
-Pose = tuple[float, float, float]
-Triple = tuple[float, float, float]
+from pkm_controller.kinematics import Margins, Thresholds, Vec3
+from pkm_controller.safety import WatchdogConfig
+from pkm_controller.watchdog_core import MarginReport
 
 CONTROL_INPUT_QOS = topics.QosSpec(
     True, 5, False,
@@ -95,16 +96,14 @@ def same_stamp(a: TimeMsg, b: TimeMsg) -> bool:
 
 # --- tool space -------------------------------------------------------------------------------
 
-def setpoint_pose(msg: object) -> Pose:
+def setpoint_pose(msg: ToolSetpoint | ToolWaypoint) -> Vec3:
     """(x, y, beta) of a pkm_interfaces/ToolSetpoint or ToolWaypoint (m, m, rad)."""
     return (float(msg.x), float(msg.y), float(msg.beta))
 
 
 def make_setpoint(x: float, y: float, beta: float, *, feed: float, stamp: TimeMsg,
-                  frame_id: str = topics.BASE_FRAME) -> object:
+                  frame_id: str = topics.BASE_FRAME) -> ToolSetpoint:
     """A pkm_interfaces/ToolSetpoint (m, m, rad, feed m/s; 0 = the controller's default)."""
-    from pkm_interfaces.msg import ToolSetpoint
-
     msg = ToolSetpoint()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
@@ -113,10 +112,8 @@ def make_setpoint(x: float, y: float, beta: float, *, feed: float, stamp: TimeMs
 
 
 def make_trajectory(waypoints: Sequence[tuple[float, float, float, float, float]], *,
-                    stamp: TimeMsg, frame_id: str = topics.BASE_FRAME) -> object:
+                    stamp: TimeMsg, frame_id: str = topics.BASE_FRAME) -> ToolTrajectory:
     """A pkm_interfaces/ToolTrajectory from (time_from_start s, x m, y m, beta rad, feed m/s)."""
-    from pkm_interfaces.msg import ToolTrajectory, ToolWaypoint
-
     msg = ToolTrajectory()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
@@ -128,7 +125,7 @@ def make_trajectory(waypoints: Sequence[tuple[float, float, float, float, float]
     return msg
 
 
-def pose_stamped(pose: Pose, psi: float, stamp: TimeMsg, frame_id: str = topics.BASE_FRAME) -> PoseStamped:
+def pose_stamped(pose: Vec3, psi: float, stamp: TimeMsg, frame_id: str = topics.BASE_FRAME) -> PoseStamped:
     """geometry_msgs/PoseStamped of a tool pose: position (x, y, 0) m, orientation = rotation by
     beta (rad) about j = (cos psi, sin psi, 0), as a unit quaternion."""
     x, y, beta = pose
@@ -145,7 +142,7 @@ def pose_stamped(pose: Pose, psi: float, stamp: TimeMsg, frame_id: str = topics.
     return msg
 
 
-def pose_from_pose_stamped(msg: PoseStamped, psi: float) -> Pose:
+def pose_from_pose_stamped(msg: PoseStamped, psi: float) -> Vec3:
     """Inverse of pose_stamped: (x, y, beta) with beta the signed angle about j (rad)."""
     q = msg.pose.orientation
     along_j = q.x * math.cos(psi) + q.y * math.sin(psi)
@@ -166,18 +163,18 @@ def joint_state(stamp: TimeMsg, positions: Sequence[float], velocities: Sequence
     return msg
 
 
-def joint_positions(msg: JointState) -> Triple | None:
+def joint_positions(msg: JointState) -> Vec3 | None:
     """(rho1, rho2, rho3) in metres from a JointState in any joint order; None when a joint is
     missing or a value is not finite (lost feedback)."""
     return _by_name(msg.name, msg.position)
 
 
-def joint_velocities(msg: JointState) -> Triple | None:
+def joint_velocities(msg: JointState) -> Vec3 | None:
     """(rho1_dot, rho2_dot, rho3_dot) in m/s, or None when missing or not finite."""
     return _by_name(msg.name, msg.velocity)
 
 
-def _by_name(names: Sequence[str], values: Sequence[float]) -> Triple | None:
+def _by_name(names: Sequence[str], values: Sequence[float]) -> Vec3 | None:
     if len(values) != len(names):
         return None
     lookup = dict(zip(names, values, strict=True))
@@ -207,7 +204,7 @@ def joint_command(stamp: TimeMsg, positions: Sequence[float], velocities: Sequen
     return msg
 
 
-def command_point(msg: JointTrajectory) -> tuple[Triple, Triple] | None:
+def command_point(msg: JointTrajectory) -> tuple[Vec3, Vec3] | None:
     """(positions m, velocities m/s) of the first point of a JointTrajectory, reordered to
     rho1..rho3; None when the message is unusable (missing joints, no point, non-finite)."""
     if not msg.points:
@@ -226,13 +223,11 @@ def command_point(msg: JointTrajectory) -> tuple[Triple, Triple] | None:
 
 # --- margins ----------------------------------------------------------------------------------
 
-def margins_message(*, stamp: TimeMsg, source: str, pose: Pose, margins: object | None,
-                    margin: float, binding: str, thresholds: object, watchdog: object,
-                    velocity_scale: float, status: int, reason: str) -> object:
+def margins_message(*, stamp: TimeMsg, source: str, pose: Vec3, margins: Margins | None,
+                    margin: float, binding: str, thresholds: Thresholds, watchdog: WatchdogConfig,
+                    velocity_scale: float, status: int, reason: str) -> SingularityMargins:
     """A pkm_interfaces/SingularityMargins from kinematics.Margins (or None: fields NaN),
     kinematics.Thresholds and safety.WatchdogConfig."""
-    from pkm_interfaces.msg import SingularityMargins
-
     msg = SingularityMargins()
     msg.header.stamp = stamp
     msg.header.frame_id = topics.BASE_FRAME
@@ -257,16 +252,16 @@ def margins_message(*, stamp: TimeMsg, source: str, pose: Pose, margins: object 
 
 # --- diagnostics ------------------------------------------------------------------------------
 
-def diagnostic_level(msg_level: object) -> int:
+def diagnostic_level(msg_level: bytes | bytearray | SupportsInt) -> int:
     """DiagnosticStatus.level as an int (rclpy gives a one-byte bytes object)."""
     if isinstance(msg_level, bytes | bytearray):
         return int(msg_level[0]) if msg_level else 0
-    return int(msg_level)  # type: ignore[call-overload, no-any-return]
+    return int(msg_level)
 
 
 # --- CDR bytes of the hot path (raw subscriptions and publishers) -----------------------------
 
-def _positions_by_name(names: Sequence[str], values: Sequence[float]) -> Triple | None:
+def _positions_by_name(names: Sequence[str], values: Sequence[float]) -> Vec3 | None:
     if len(names) == 3 and tuple(names) == topics.JOINT_NAMES:  # the usual order: no lookup
         out = (float(values[0]), float(values[1]), float(values[2])) if len(values) == 3 else None
         if out is not None and math.isfinite(out[0] + out[1] + out[2]):
@@ -318,7 +313,7 @@ def watchdog_verdict_from_cdr(data: bytes) -> controller_core.WatchdogVerdict | 
     return controller_core.WatchdogVerdict(int(msg.status), float(msg.velocity_scale), msg.reason)
 
 
-def commanded_pose_from_cdr(data: bytes) -> tuple[int, Pose, Pose] | None:
+def commanded_pose_from_cdr(data: bytes) -> tuple[int, Vec3, Vec3] | None:
     """(stamp ns, reference tool pose, goal pose) of a ControllerState's CDR; None when garbled."""
     try:
         msg = cdr.decode_controller_state(data)
@@ -327,7 +322,7 @@ def commanded_pose_from_cdr(data: bytes) -> tuple[int, Pose, Pose] | None:
     return msg.stamp_ns, msg.reference_tool, msg.goal_tool
 
 
-def joint_command_from_cdr(data: bytes) -> tuple[int, float, Triple, Triple] | None:
+def joint_command_from_cdr(data: bytes) -> tuple[int, float, Vec3, Vec3] | None:
     """(stamp ns, time_from_start s, positions m, velocities m/s) of the first point of a
     JointTrajectory's CDR, in rho1..rho3 order; None when unusable (garbled, no point, missing
     joints, non-finite)."""
@@ -352,12 +347,12 @@ _JOINT_COMMAND = cdr.JointTrajectoryEncoder(topics.BASE_FRAME, topics.JOINT_NAME
 _CONTROLLER_STATE = cdr.ControllerStateEncoder(topics.BASE_FRAME, topics.JOINT_NAMES)
 
 
-def joint_command_cdr(stamp_ns: int, positions: Triple, velocities: Triple, period_s: float) -> bytes:
+def joint_command_cdr(stamp_ns: int, positions: Vec3, velocities: Vec3, period_s: float) -> bytes:
     """CDR of the JointTrajectory of one control period (see joint_command)."""
     return _JOINT_COMMAND.encode(stamp_ns, positions, velocities, round(period_s * 1e9))
 
 
-def fill_controller_state(msg: object, state: controller_core.ControllerState) -> object:
+def fill_controller_state(msg: ControllerState, state: controller_core.ControllerState) -> ControllerState:
     """Fill a typed pkm_interfaces/ControllerState (new or reused) with the core's state; the typed
     twin of controller_state_cdr (the machine publishes the bytes; benchmarks compare the two)."""
     msg.header.stamp = ns_to_time(state.stamp_ns)
@@ -404,7 +399,7 @@ class ToolPoseEncoder:
         self._encoder = cdr.PoseStampedEncoder(topics.BASE_FRAME)
         self._axis = (math.cos(psi), math.sin(psi))
 
-    def encode(self, stamp_ns: int, pose: Pose) -> bytes:
+    def encode(self, stamp_ns: int, pose: Vec3) -> bytes:
         x, y, beta = pose
         s = math.sin(0.5 * beta)
         return self._encoder.encode(stamp_ns, (float(x), float(y), 0.0),
@@ -418,7 +413,7 @@ _NAN_MARGINS = dict.fromkeys(("lambda_1", "lambda_2", "det_a", "serial_1", "seri
 class MarginsEncoder:
     """CDR of the watchdog's SingularityMargins of one source, with the thresholds in force."""
 
-    def __init__(self, source: str, thresholds: object, watchdog: object) -> None:
+    def __init__(self, source: str, thresholds: Thresholds, watchdog: WatchdogConfig) -> None:
         self._encoder = cdr.SingularityMarginsEncoder(topics.BASE_FRAME, source)
         self._limits = dict(
             lambda_min=float(thresholds.lambda_min), lambda_max=float(thresholds.lambda_max),
@@ -427,8 +422,8 @@ class MarginsEncoder:
             halt_threshold=float(watchdog.halt_threshold),
             leaving_multiplier=float(watchdog.leaving_multiplier))
 
-    def encode(self, report: object) -> bytes:
-        """report: a watchdog_core.MarginReport."""
+    def encode(self, report: MarginReport) -> bytes:
+        """CDR of one of the watchdog's reports."""
         m = report.margins
         values = _NAN_MARGINS if m is None else dict(
             lambda_1=m.lambda_1, lambda_2=m.lambda_2, det_a=m.det_a, serial_1=m.serial_1,

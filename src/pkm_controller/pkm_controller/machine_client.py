@@ -20,8 +20,6 @@ from typing import Any
 from pkm_controller import conversions, topics
 from pkm_controller.safety import CommandStatus
 
-Pose = tuple[float, float, float]
-
 
 @dataclass(frozen=True)
 class MoveResult:

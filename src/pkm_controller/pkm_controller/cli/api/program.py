@@ -17,6 +17,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from pkm_controller import errors
+from pkm_controller.kinematics import Thresholds
 from pkm_controller.part_program import ProgramStep
 from pkm_controller.safety import CommandStatus, WatchdogConfig
 from pkm_controller.trajectory import LimiterConfig
@@ -148,13 +149,14 @@ def pause_for_user(no_pause: bool) -> Callable[[ProgramStep], None]:
     return pause
 
 
-def controller_limits() -> tuple[LimiterConfig, WatchdogConfig]:
-    """(trajectory.LimiterConfig, safety.WatchdogConfig) of the controller's parameter file
-    (config/controller.yaml; the defaults for what it does not give): the limits a dry run
-    estimates with and the thresholds the controller checks setpoints against."""
+def controller_limits(thresholds: Thresholds) -> tuple[LimiterConfig, WatchdogConfig]:
+    """(trajectory.LimiterConfig, safety.WatchdogConfig): the limits of the controller's parameter
+    file (config/controller.yaml; the defaults for what it does not give) that a dry run estimates
+    with, and the machine's thresholds (its machine file, as the controller reads them) that setpoints
+    are checked against."""
     import yaml
 
-    from pkm_controller.machine import default_machine_path
+    from pkm_controller.machine import default_machine_path, watchdog_config
 
     path = default_machine_path().parent / "controller.yaml"
     params: dict[str, Any] = {}
@@ -166,10 +168,8 @@ def controller_limits() -> tuple[LimiterConfig, WatchdogConfig]:
             raise errors.ConfigError(f"{path}: cannot read the controller parameters: {error}") from None
     limiter_keys = ("max_feed", "default_feed", "max_accel", "max_beta_rate", "max_beta_accel",
                     "blend_tolerance")
-    watchdog_keys = ("decelerate_threshold", "halt_threshold", "leaving_multiplier")
     try:
         limiter = LimiterConfig(**{k: float(params[k]) for k in limiter_keys if k in params})
-        watchdog = WatchdogConfig(**{k: float(params[k]) for k in watchdog_keys if k in params})
     except (TypeError, ValueError) as error:
         raise errors.ConfigError(f"{path}: {error}") from None
-    return limiter, watchdog
+    return limiter, watchdog_config(thresholds)

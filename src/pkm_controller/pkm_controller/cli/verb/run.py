@@ -63,7 +63,7 @@ class RunVerb(Verb):
         options = GcodeOptions(ignore_z=args.ignore_z, chord_tolerance=args.chord_tolerance_mm * 1e-3,
                                block_delete=not args.no_block_delete,
                                work_offsets=load_work_offsets(machine_file))
-        limiter, watchdog = controller_limits()
+        limiter, watchdog = controller_limits(geometry.thresholds)
         if args.dry_run:
             ws = geometry.workspace
             start = (tuple(args.start) if args.start is not None
