@@ -564,7 +564,7 @@ def print_machine(m: dict[str, Any], floor: dict[str, float], pingpong: dict[str
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--moves", type=int, default=100,
+    parser.add_argument("--moves", type=int, default=30,
                         help="nominal moves per configuration (0: no configuration, e.g. the demo loop only)")
     parser.add_argument("--feed", type=float, default=0.2, help="feed of the moves, m/s")
     parser.add_argument("--rates", type=float, nargs="+", default=[500.0, 1000.0])

@@ -55,6 +55,25 @@ def thresholds_from_args(args: argparse.Namespace) -> Any:
         raise errors.InputError(str(error)) from None
 
 
+def add_leg_options(parser: argparse.ArgumentParser, *, any_side: bool = True) -> None:
+    """--l1, --l2 (m), --square and --threshold of leg 3, as the leg, plot and export verbs take
+    them (one default each: the paper's machine, L1 = 1 m, L2 = 1.8 m, square b, T = 0.2).
+    any_side: --square also takes a side in m (export takes only the optimal squares)."""
+    parser.add_argument("--l1", type=positive_number, default=1.0, metavar="M",
+                        help="L1 = |B3 P| (m, default 1)")
+    parser.add_argument("--l2", type=positive_number, default=1.8, metavar="M",
+                        help="L2 = |A3 B3| (m, default 1.8)")
+    if any_side:
+        parser.add_argument("--square", type=square_choice, default="b", metavar="{a,b,SIDE}",
+                            help="the square: a or b (the optimum of `design workspace`) or a side in "
+                                 "m (default b)")
+    else:
+        parser.add_argument("--square", choices=("a", "b"), default="b",
+                            help="the optimal square of `design workspace` (default b)")
+    parser.add_argument("--threshold", type=positive_number, default=0.2, metavar="T",
+                        help="lower bound of m_a and m_b (default 0.2 = sin 11.5 deg)")
+
+
 def add_band_options(parser: argparse.ArgumentParser) -> None:
     """--L (m), --lambda-min and --lambda-max, as every design verb takes them."""
     parser.add_argument("--L", type=positive_number, default=1.0, metavar="M",

@@ -12,6 +12,7 @@ from pkm_controller import errors
 from pkm_controller.cli.api.design import (
     DESIGN_GROUP_HELP,
     add_band_options,
+    add_leg_options,
     positive_number,
     thresholds_from_args,
 )
@@ -30,14 +31,7 @@ class DesignExport(Verb):
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         add_band_options(parser)
-        parser.add_argument("--l1", type=positive_number, default=1.0, metavar="M",
-                            help="L1 (m, default 1)")
-        parser.add_argument("--l2", type=positive_number, default=1.8, metavar="M",
-                            help="L2 (m, default 1.8)")
-        parser.add_argument("--square", choices=("a", "b"), default="b",
-                            help="the optimal square of `design workspace` (default b)")
-        parser.add_argument("--threshold", type=positive_number, default=0.2, metavar="T",
-                            help="lower bound of m_a and m_b (default 0.2)")
+        add_leg_options(parser, any_side=False)
         parser.add_argument("--velocity", type=positive_number, default=0.5,
                             help="joint velocity limit (m/s)")
         parser.add_argument("--acceleration", type=positive_number, default=5.0,

@@ -14,8 +14,8 @@ from pkm_controller.cli.api.design import (
     DESIGN_GROUP_HELP,
     ProgressBar,
     add_band_options,
+    add_leg_options,
     positive_number,
-    square_choice,
     thresholds_from_args,
 )
 from pkm_controller.cli.verb import Verb
@@ -66,15 +66,7 @@ class DesignLeg(Verb):
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         add_band_options(parser)
-        parser.add_argument("--l1", type=positive_number, default=1.0, metavar="M",
-                            help="L1 = |B3 P| (m, default 1)")
-        parser.add_argument("--l2", type=positive_number, default=1.8, metavar="M",
-                            help="L2 = |A3 B3| (m, default 1.8)")
-        parser.add_argument("--square", type=square_choice, default="b", metavar="{a,b,SIDE}",
-                            help="the square: a or b (the optimum of `design workspace`) or a side in "
-                                 "m (default b)")
-        parser.add_argument("--threshold", type=positive_number, default=0.2, metavar="T",
-                            help="lower bound of m_a and m_b (default 0.2 = sin 11.5 deg)")
+        add_leg_options(parser)
         parser.add_argument("--map", action="store_true", help="sweep a grid of (L1, L2)")
         parser.add_argument("--l1-grid", type=float, nargs=3, default=[0.2, 2.0, 41],
                             metavar=("LOW", "HIGH", "N"), help="L1 grid of --map (m; default 0.2 2 41)")

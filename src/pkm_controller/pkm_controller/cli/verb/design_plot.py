@@ -11,8 +11,7 @@ from pkm_controller.cli.api.design import (
     DESIGN_GROUP_HELP,
     ProgressBar,
     add_band_options,
-    positive_number,
-    square_choice,
+    add_leg_options,
     thresholds_from_args,
 )
 from pkm_controller.cli.verb import Verb
@@ -32,15 +31,7 @@ class DesignPlot(Verb):
         add_band_options(parser)
         parser.add_argument("--output-dir", default="out/design", metavar="DIR",
                             help="directory of the PNG files (default out/design)")
-        parser.add_argument("--l1", type=positive_number, default=1.0, metavar="M",
-                            help="L1 of the design (m)")
-        parser.add_argument("--l2", type=positive_number, default=1.8, metavar="M",
-                            help="L2 of the design (m)")
-        parser.add_argument("--square", type=square_choice, default="b", metavar="{a,b,SIDE}",
-                            help="square of leg 3: a, b or a side in m (centred at S, at 45 deg; "
-                                 "default b)")
-        parser.add_argument("--threshold", type=positive_number, default=0.2, metavar="T",
-                            help="lower bound of m_a and m_b (default 0.2)")
+        add_leg_options(parser)
         parser.add_argument("--map-size", type=int, default=41, metavar="N",
                             help="N x N grid of the beta map (default 41)")
         parser.add_argument("--workers", type=int, default=1, help="processes for the map (default 1)")
