@@ -180,10 +180,11 @@ class ControllerNode(PkmNode):
         if core.fault_reason:
             status.merge_summary(diagnostics.ERROR, core.fault_reason)
         elif core.halt_reason:
-            status.merge_summary(diagnostics.WARN, f"halted: {core.halt_reason}")
+            status.merge_summary(diagnostics.WARN, f"halted: {core.halt_reason}{_hint(core.halt_reason)}")
         age = core.feedback_age_s(self.last_now_ns) if self.last_now_ns else math.inf
         if core.feedback_joints is None or age > self.config.feedback_timeout_s:
-            status.merge_summary(diagnostics.STALE, "no joint_states")
+            status.merge_summary(diagnostics.STALE,
+                                 "no joint_states (is pkm_plant running? see its diagnostics)")
         status.add("mode [-]", int(mode))
         status.add("status [-]", int(code))
         status.add("reason", reason)
@@ -208,6 +209,17 @@ class ControllerNode(PkmNode):
             status.summary(diagnostics.OK, "last command accepted")
         status.add("refusals [-]", core.refusals)
         status.add("command_timeout [s]", self.config.command_timeout_s)
+
+
+def _hint(halt_reason: str) -> str:
+    """Which way to look, for a person at a monitor, after the reason of a halt."""
+    if halt_reason.startswith("watchdog silent"):
+        return " (is pkm_watchdog running?)"
+    if "stale" in halt_reason:
+        return " (is pkm_plant running?)"
+    if "margin" in halt_reason:
+        return " (move away from the singularity band: the setpoint that led here is shown in the state)"
+    return ""
 
 
 def main(args: list[str] | None = None) -> None:

@@ -170,11 +170,12 @@ class PlantNode(PkmNode):
             return
         status.summary(diagnostics.OK, "axes ok")
         if state.faults:
-            status.summary(diagnostics.ERROR, "; ".join(reason for _, reason in state.faults))
+            status.summary(diagnostics.ERROR, "; ".join(reason for _, reason in state.faults)
+                           + " (clear the cause, then ./pkm reset)")
         elif not state.feedback_valid:
             status.summary(diagnostics.ERROR, "feedback lost (fault injection)")
         elif state.stopping:
-            status.summary(diagnostics.WARN, "commands stale: controlled stop")
+            status.summary(diagnostics.WARN, "commands stale: controlled stop (is pkm_controller running?)")
         age = self.scheduler.sim_t - self.scheduler.command_t
         status.add("command age [s]", round(age, 4) if math.isfinite(age) else "never")
         for name, pos, vel, err, eff in zip(topics.JOINT_NAMES, state.positions, state.velocities,

@@ -129,7 +129,8 @@ class WatchdogNode(PkmNode):
         for source, what in ((self.core.commanded, "controller state"), (self.core.measured, "joint_states")):
             age = source.stale.age(now)
             if source.stale.is_stale(now):
-                status.merge_summary(diagnostics.STALE, f"{what} stale")
+                source_node = "pkm_controller" if source is self.core.commanded else "pkm_plant"
+                status.merge_summary(diagnostics.STALE, f"{what} stale (is {source_node} running?)")
             status.add(f"{what} age [s]", round(age, 4) if math.isfinite(age) else "never")
             status.add(f"{what} messages [-]", source.count)
         loop = getattr(self, "loop_stats", None)
