@@ -17,4 +17,7 @@ for _d in "$VIRTUAL_ENV"/lib/python3.11/site-packages/ros_*.libs; do
 done
 export LD_LIBRARY_PATH="$_pkm_ld${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
 export _ROS_WHEELS_BOOTSTRAP_COMPLETE=1
+# Discovery stays on this host unless the user chose otherwise (SUBNET for a machine split over
+# hosts, or their own ROS_STATIC_PEERS): a machine controller does not go onto the network by default.
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 unset _pkm_site _pkm_ld _d

@@ -78,3 +78,14 @@ def test_pkm_wrapper_lists_verbs_from_any_directory(tmp_path: Path) -> None:
                             text=True, timeout=120, env=env, check=False)
     assert result.returncode == 0, result.stderr
     assert "VERB" in result.stdout
+
+
+def test_the_environment_keeps_discovery_on_this_host_unless_the_user_chose_otherwise():
+    script = REPO_ROOT / "scripts" / "env.sh"
+    probe = f'source "{script}" && echo "$ROS_AUTOMATIC_DISCOVERY_RANGE"'
+    clean = {k: v for k, v in os.environ.items() if k != "ROS_AUTOMATIC_DISCOVERY_RANGE"}
+    out = subprocess.run(["bash", "-c", probe], env=clean, capture_output=True, text=True, timeout=30)
+    assert out.stdout.strip() == "LOCALHOST"
+    chosen = {**clean, "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
+    out = subprocess.run(["bash", "-c", probe], env=chosen, capture_output=True, text=True, timeout=30)
+    assert out.stdout.strip() == "SUBNET"
