@@ -290,3 +290,17 @@ def test_stale_input_monitor() -> None:
     assert monitor.is_stale(10.51)
     with pytest.raises(errors.ConfigError):
         StaleInputMonitor(0.0)
+
+
+def test_a_pose_in_the_other_assembly_mode_is_refused_without_a_workspace_square():
+    # (-0.8167, -0.8167, 0) has det A < 0 with both lambdas inside [1/3, 3]: only the square kept
+    # it out before (found while writing docs/kinematics.md).
+    import dataclasses
+
+    from pkm_controller.machine import load_machine
+    from pkm_controller.safety import CommandStatus, WatchdogConfig, check_pose
+
+    geometry = dataclasses.replace(load_machine(None), workspace=None)
+    verdict = check_pose(geometry, -0.8167, -0.8167, 0.0, WatchdogConfig())
+    assert verdict.status == CommandStatus.REFUSED_SINGULARITY and "assembly mode" in verdict.reason
+    assert check_pose(geometry, 0.1, 0.1, 0.0, WatchdogConfig()).status == CommandStatus.OK

@@ -293,6 +293,14 @@ def check_pose(geometry: Geometry, x: float, y: float, beta: float, watchdog: Wa
     if ik.margins is None:
         return Verdict(CommandStatus.REFUSED_SINGULARITY, "margins could not be computed at this pose",
                        joints)
+    if ik.margins.det_a <= 0.0:
+        # The spec's assembly mode is det A > 0 (the one that contains S): parts of the other one
+        # have both lambdas inside the band, so the margin alone would not refuse them, and the
+        # direct kinematics of their joints gives a different pose. The designed squares exclude
+        # them; a machine file without a square does not.
+        return Verdict(CommandStatus.REFUSED_SINGULARITY,
+                       f"pose is in the other assembly mode of the translational stage (det A / L^2 = "
+                       f"{ik.margins.det_a:.4g} <= 0)", joints)
     margin, binding = combined_margin(ik.margins, geometry.thresholds)
     if margin <= watchdog.halt_threshold:
         return Verdict(
