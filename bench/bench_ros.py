@@ -365,13 +365,10 @@ class BenchClient:
         self.thread.join(2.0)
 
 
-def bag_figures(bag: str, t0_ns: int, t1_ns: int, rate: float) -> dict[str, Any]:
+def bag_figures(raw: list[Any], t0_ns: int, t1_ns: int, rate: float) -> dict[str, Any]:
     """Rate and jitter from the ControllerState stamps, watchdog coverage, faults, message counts
-    within [t0_ns, t1_ns] of the bag."""
+    within [t0_ns, t1_ns] of a bag's messages (bag.reader.read_bag)."""
     from pkm_controller import cdr, topics
-    from pkm_controller.bag.reader import read_bag
-
-    raw, _ = read_bag(bag)
     stamps: list[float] = []
     faults = 0
     counts: dict[str, int] = {}
@@ -394,12 +391,9 @@ def bag_figures(bag: str, t0_ns: int, t1_ns: int, rate: float) -> dict[str, Any]
             if joint_states else math.nan}
 
 
-def observer_coverage(bag: str, observed: dict[str, list[int]]) -> dict[str, tuple[int, int]]:
+def observer_coverage(raw: list[Any], observed: dict[str, list[int]]) -> dict[str, tuple[int, int]]:
     """Per stream: (samples the observer received, samples the bag holds published within the
     observer's first and last receipt)."""
-    from pkm_controller.bag.reader import read_bag
-
-    raw, _ = read_bag(bag)
     coverage: dict[str, tuple[int, int]] = {}
     for topic, (count, first, last) in observed.items():
         if count < 100:
@@ -438,6 +432,7 @@ def controller_loop_stats(raw: list[Any], t0_ns: int, t1_ns: int) -> dict[str, f
 
 
 def measure_machine(rate: float, layout: str, moves: int, feed: float, priority: int) -> dict[str, Any]:
+    from pkm_controller.bag.reader import read_bag
     from pkm_controller.launcher import Launcher, LaunchOptions
 
     targets = nominal_targets(moves)
@@ -471,9 +466,10 @@ def measure_machine(rate: float, layout: str, moves: int, feed: float, priority:
                 Path(observer_out + ".stop").touch()
                 observer.wait(20)
             launcher.stop()
-        figures = bag_figures(bag, t0_ns, t1_ns, rate)
+        raw, _ = read_bag(bag)  # read once: every figure below comes from these messages
+        figures = bag_figures(raw, t0_ns, t1_ns, rate)
         observed = json.loads(Path(observer_out).read_text()) if Path(observer_out).exists() else {}
-        figures["observer"] = observer_coverage(bag, observed)
+        figures["observer"] = observer_coverage(raw, observed)
     outcomes: dict[str, int] = {}
     for r in results:
         outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
@@ -493,6 +489,7 @@ def measure_machine(rate: float, layout: str, moves: int, feed: float, priority:
 
 def measure_demo_loop(minutes: float) -> dict[str, Any]:
     """Loop the demo part program on the machine (500 Hz, recorder and observer on)."""
+    from pkm_controller.bag.reader import read_bag
     from pkm_controller.cli.api.program import run_program, start_pose
     from pkm_controller.launcher import Launcher, LaunchOptions
     from pkm_controller.machine_client import MachineClient
@@ -520,7 +517,7 @@ def measure_demo_loop(minutes: float) -> dict[str, Any]:
                 Path(observer_out + ".stop").touch()
                 observer.wait(20)
             launcher.stop()
-        figures = bag_figures(str(Path(tmp) / "demo.mcap"), 0, 2**63, 500.0)
+        figures = bag_figures(read_bag(str(Path(tmp) / "demo.mcap"))[0], 0, 2**63, 500.0)
     return {"minutes": (time.monotonic() - t0) / 60, "runs": len(runs),
             "failed_runs": [message for code, message in runs if code != 0][:5],
             "fault_states": figures["fault_states"], "period": figures["period"],

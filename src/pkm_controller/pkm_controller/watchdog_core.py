@@ -124,7 +124,8 @@ class WatchdogCore:
                                   source.binding, WatchdogStatus.INVALID_INPUT, 0.0,
                                   f"direct kinematics failed: {fk.reason}")
             return self._record(source, report)
-        return self._record(self.measured, self._evaluate(self.measured, now_ns, stamp_ns, fk.pose, None))
+        return self._record(self.measured, self._evaluate(self.measured, now_ns, stamp_ns, fk.pose, None,
+                                                           fk.margins))
 
     def stale_reports(self, now_ns: int) -> list[MarginReport]:
         """STALE_INPUT reports (velocity scale 0) of each input silent for longer than its timeout."""
@@ -150,7 +151,9 @@ class WatchdogCore:
                             report.binding, status, 0.0, reason)
 
     def _evaluate(self, source: SourceState, now_ns: int, stamp_ns: int, pose: Vec3,
-                  goal: Vec3 | None) -> MarginReport:
+                  goal: Vec3 | None, pose_margins: Margins | None = None) -> MarginReport:
+        """pose_margins: the margins at pose when the caller has them (the direct kinematics of a
+        measured sample computes them), else they are computed here."""
         source.stale.feed(now_ns * 1e-9)
         source.count += 1
         # Velocity from consecutive poses gives the look-ahead direction (approaching or leaving).
@@ -165,7 +168,7 @@ class WatchdogCore:
         source.pose, source.stamp_s = pose, t
         ahead = lookahead_pose(pose, velocity, goal, self.lookahead_s)
         thresholds = self.geometry.thresholds
-        m_now = margins(self.geometry, *pose)
+        m_now = pose_margins if pose_margins is not None else margins(self.geometry, *pose)
         margin_now, binding = combined_margin(m_now, thresholds) if m_now is not None else (-math.inf,
                                                                                            "assembly")
         if ahead == pose:
