@@ -34,3 +34,9 @@ analyzers:
       startswith: [ 'pkm_diagnostic_aggregator:' ]
       remove_prefix: [ 'pkm_diagnostic_aggregator' ]
       timeout: 5.0
+    viewer:
+      type: diagnostic_aggregator/GenericAnalyzer
+      path: Live view
+      startswith: [ 'pkm_foxglove:' ]
+      remove_prefix: [ 'pkm_foxglove' ]
+      timeout: 5.0

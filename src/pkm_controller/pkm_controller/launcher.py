@@ -38,7 +38,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.utilities import try_shutdown
 
-from pkm_controller import errors, topics
+from pkm_controller import errors, live_view, topics
 from pkm_controller.conversions import qos_profile
 
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -50,7 +50,7 @@ NODE_NAMES = {"controller": topics.CONTROLLER_NODE, "watchdog": topics.WATCHDOG_
               "recorder": topics.RECORDER_NODE}
 NODE_MODULES = {name: f"pkm_controller.nodes.{name}_node" for name in NODES}
 # Stop order: commands first (the plant stops the axes on its own), the recorder last.
-STOP_ORDER = ("controller", "watchdog", "plant", "machine", "aggregator", "recorder")
+STOP_ORDER = ("controller", "watchdog", "plant", "machine", "aggregator", "viewer", "recorder")
 
 
 @dataclass
@@ -69,6 +69,10 @@ class LaunchOptions:
     """Control rate of the whole machine (Hz); None = the nodes' parameter files (500 Hz)."""
     realtime_priority: int | None = None
     """SCHED_FIFO priority of the machine nodes' loop threads (0 = off); None = the nodes' default."""
+    foxglove: bool = False
+    """Also start the live view (nodes/foxglove_node.py, a process of its own, normal scheduling)."""
+    foxglove_host: str = live_view.DEFAULT_HOST
+    foxglove_port: int = live_view.DEFAULT_PORT
 
     def selected(self) -> list[str]:
         chosen = list(self.only) if self.only else list(NODES)
@@ -136,6 +140,17 @@ def rate_overrides(node: str, rate_hz: float | None) -> list[str]:
     return []
 
 
+VIEWER_READY = "foxglove server on "
+"""The line the live view prints once its server listens (then its address)."""
+
+
+def viewer_argv(options: LaunchOptions) -> list[str]:
+    """The command of the live view's process (its parameters: parameters.VIEWER)."""
+    return [sys.executable, "-u", "-m", "pkm_controller.nodes.foxglove_node", "--ros-args",
+            "-r", f"__node:={topics.VIEWER_NODE}", "-p", f"host:={options.foxglove_host}",
+            "-p", f"port:={int(options.foxglove_port)}"]
+
+
 class Launcher:
     """Starts, watches and stops the machine's processes. Use as a context manager."""
 
@@ -143,6 +158,7 @@ class Launcher:
         self.options = options
         self.children: list[Child] = []
         self.bag_path: str | None = None
+        self.viewer_address: str | None = None
 
     # --- start -------------------------------------------------------------------------------
 
@@ -162,6 +178,8 @@ class Launcher:
             child.lines.append(line)
             if line.startswith("recording to "):
                 self.bag_path = line[len("recording to "):].strip()
+            if line.startswith(VIEWER_READY):
+                self.viewer_address = line[len(VIEWER_READY):].strip()
             if not self.options.quiet:
                 print(f"[{child.name}] {line}", flush=True)
 
@@ -191,6 +209,8 @@ class Launcher:
         if "recorder" in selected:
             self._spawn("recorder", [python, "-u", "-m", NODE_MODULES["recorder"],
                                      *ros_args("recorder", self.options)], (NODE_NAMES["recorder"],))
+        if self.options.foxglove:
+            self._spawn("viewer", viewer_argv(self.options), (topics.VIEWER_NODE,))
         return self.children
 
     def wait_ready(self, timeout_s: float = 20.0) -> None:
@@ -218,7 +238,8 @@ class Launcher:
                         raise errors.RosEnvironmentError(
                             f"{child.name} (pid {child.pid}) exited with code {child.popen.returncode} "
                             f"during start-up:\n{tail}")
-                if waiting <= seen and (not recorder or self.bag_path is not None):
+                viewer = self.options.foxglove and self.viewer_address is None  # its address not read yet
+                if waiting <= seen and (not recorder or self.bag_path is not None) and not viewer:
                     return
                 executor.spin_once(timeout_sec=0.1)
             missing = sorted(waiting - seen)

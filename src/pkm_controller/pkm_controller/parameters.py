@@ -28,7 +28,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from pkm_controller import controller_core, plant_core, plant_model, safety, topics, trajectory
+from pkm_controller import controller_core, live_view, plant_core, plant_model, safety, topics, trajectory
 from pkm_controller.bag.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S
 from pkm_controller.kinematics import Thresholds
 
@@ -366,5 +366,16 @@ AGGREGATOR = ParameterTable(topics.AGGREGATOR_NODE, (
 ))
 """pkm_diagnostic_aggregator (nodes/aggregator_node.py; it reads config/aggregator.yaml itself)."""
 
-TABLES = (CONTROLLER, WATCHDOG, PLANT, RECORDER, PLAYER, AGGREGATOR)
+VIEWER = ParameterTable(topics.VIEWER_NODE, (
+    ParameterSpec("host", live_view.DEFAULT_HOST,
+                  "address the Foxglove WebSocket server binds to (localhost unless asked: it serves "
+                  "the machine's services to whoever connects)",
+                  Rule("a non-empty address", lambda value: bool(str(value).strip()))),
+    ParameterSpec("port", live_view.DEFAULT_PORT, "TCP port of the Foxglove WebSocket server (0 = any free port)",
+                  integer_within(0, 65535)),
+    DIAGNOSTIC_PERIOD,
+))
+"""pkm_foxglove (nodes/foxglove_node.py; no YAML file: `./pkm up --foxglove` and `./pkm view` pass -p)."""
+
+TABLES = (CONTROLLER, WATCHDOG, PLANT, RECORDER, PLAYER, AGGREGATOR, VIEWER)
 """Every node's table."""

@@ -103,22 +103,55 @@ def full_definition(type_name: str) -> MessageDefinition:
 
     Raises BagError when the type's `.msg` file (or one of its dependencies') is not installed.
     """
+    return MessageDefinition(normalise_type_name(type_name), "ros2msg",
+                             _with_dependencies(type_name, _msg_text(type_name)))
+
+
+def _with_dependencies(type_name: str, root_text: str) -> str:
+    """root_text followed by every dependency's text, depth first, as rosbag2 concatenates them."""
     seen: set[str] = set()
 
-    def append_recursive(name: str, depth: int) -> str:
+    def append_recursive(name: str, text: str, depth: int) -> str:
         if depth <= 0:
             raise errors.BagError(f"definition of {type_name} nests too deeply")
-        text = _msg_text(name)
         package = split_type_name(name)[0]
         result = text
         for dependency in sorted(msg_dependencies(text, package)):
             if dependency not in seen:
                 seen.add(dependency)
                 result += f"\n{DELIMITER_LINE}\nMSG: {dependency}\n"
-                result += append_recursive(dependency, depth - 1)
+                result += append_recursive(dependency, _msg_text(dependency), depth - 1)
         return result
 
-    return MessageDefinition(normalise_type_name(type_name), "ros2msg", append_recursive(type_name, 50))
+    return append_recursive(type_name, root_text, 50)
+
+
+SERVICE_SEPARATOR = re.compile(r"^---[ \t]*$", re.MULTILINE)
+
+
+@lru_cache(maxsize=64)
+def service_definitions(type_name: str) -> tuple[MessageDefinition, MessageDefinition]:
+    """The complete `ros2msg` definitions of a service's request and response, named
+    "pkg/srv/Type_Request" and "pkg/srv/Type_Response" (as rosidl names the generated messages and
+    as foxglove_bridge advertises a service's schemas): each part of the `.srv` file with its
+    dependencies appended as `full_definition` appends them.
+
+    Raises BagError when the `.srv` file (or a dependency's `.msg`) is not installed.
+    """
+    package, namespace, name = split_type_name(type_name)
+    if namespace != "srv":
+        raise errors.InputError(f"not a service type name: {type_name!r}")
+    path = find_interface_file(type_name, ".srv")
+    if path is None:
+        raise errors.BagError(
+            f"no .srv definition of {type_name} under AMENT_PREFIX_PATH "
+            f"({os.environ.get('AMENT_PREFIX_PATH', '<unset>')})")
+    parts = SERVICE_SEPARATOR.split(path.read_text(encoding="utf-8"), maxsplit=1)
+    if len(parts) != 2:
+        raise errors.BagError(f"{path}: no '---' line between request and response")
+    request, response = (f"{package}/srv/{name}_{suffix}" for suffix in ("Request", "Response"))
+    return (MessageDefinition(request, "ros2msg", _with_dependencies(request, parts[0].rstrip("\n") + "\n")),
+            MessageDefinition(response, "ros2msg", _with_dependencies(response, parts[1].lstrip("\n"))))
 
 
 @lru_cache(maxsize=256)

@@ -7,7 +7,7 @@ import signal
 import sys
 import time
 
-from pkm_controller.cli.api.arguments import control_rate_hz
+from pkm_controller.cli.api.arguments import add_foxglove_arguments, control_rate_hz
 from pkm_controller.cli.verb import Verb
 
 NODE_CHOICES = ("controller", "watchdog", "plant", "aggregator", "recorder")
@@ -36,6 +36,10 @@ class UpVerb(Verb):
                             help="SCHED_FIFO priority of the control loops, 1-99, 0 = normal scheduling "
                                  "(default: the nodes' parameter, 50; without root or CAP_SYS_NICE the "
                                  "loops say so and run unprioritised)")
+        add_foxglove_arguments(parser, flag_prefix="--foxglove-")
+        parser.add_argument("--foxglove", action="store_true",
+                            help="also serve the live view: a Foxglove WebSocket server (its own process) "
+                                 "forwarding every machine topic, halt/reset/enable and the parameters")
 
     def main(self, args: argparse.Namespace) -> int:
         from pkm_controller.launcher import Launcher, LaunchOptions
@@ -43,7 +47,11 @@ class UpVerb(Verb):
         options = LaunchOptions(machine_file=args.machine, only=args.only,
                                 single_process=args.single_process, record=not args.no_record,
                                 run_name=args.run_name, bag_path=args.bag, rate_hz=args.rate,
-                                realtime_priority=args.realtime_priority)
+                                realtime_priority=args.realtime_priority, foxglove=args.foxglove)
+        if args.foxglove_host is not None:
+            options.foxglove_host = args.foxglove_host
+        if args.foxglove_port is not None:
+            options.foxglove_port = args.foxglove_port
         # The handler only records the signal: anything that takes a lock (threading.Event.set)
         # can deadlock when the signal lands while the main thread holds that lock. SIGTERM is
         # turned into the same clean stop as Ctrl-C.
@@ -55,6 +63,7 @@ class UpVerb(Verb):
                 print(f"started {child.name} (pid {child.pid}): {' '.join(child.nodes)}", flush=True)
             launcher.wait_ready(args.ready_timeout)
             print("machine up" + (f"; recording to {launcher.bag_path}" if launcher.bag_path else "")
+                  + (f"; Foxglove live view on {launcher.viewer_address}" if launcher.viewer_address else "")
                   + "; Ctrl-C to stop", flush=True)
             signal.signal(signal.SIGINT, lambda signum, _frame: stop_signals.append(signum))
             while not stop_signals:
