@@ -16,14 +16,20 @@ machine (raw, as `ros2 bag record` or a viewer would):
 Floor, in the same run: an empty rclpy timer at the same rate (its own process) and a bare
 ping-pong between two processes (one-way = round trip / 2).
 `--demo-minutes M` also loops the demo part program for M minutes and counts faults.
+`--foxglove` also starts the live view (`./pkm up --foxglove`: the Foxglove WebSocket server in its
+own process) and a real Foxglove protocol client (tests/foxglove_client under node, `--stream
+--decode-all`: every channel subscribed, every message decoded, as the app's panels do) streaming
+during the whole window; the figures above are then those of the machine with the viewer attached,
+plus the CPU of the viewer and of the client and what the client received per topic.
 
 Run: `source scripts/env.sh && python bench/bench_ros.py [--moves 100] [--rates 500 1000]
-[--layouts multi single] [--demo-minutes 10] [--json out.json]`.
+[--layouts multi single] [--demo-minutes 10] [--foxglove] [--json out.json]`.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -138,7 +144,14 @@ def period_stats(times: np.ndarray, rate: float) -> dict[str, float]:
             "max_ms": float(err.max()), "long_share": float(np.mean(dt > 1.5 / rate))}
 
 
-def cpu_seconds(pid: int) -> float:
+def cpu_seconds(pid: int, children: bool = False) -> float:
+    """utime + stime of a process (s); children: of its first child instead (a command run under
+    `timeout`)."""
+    if children:
+        try:
+            pid = int(Path(f"/proc/{pid}/task/{pid}/children").read_text().split()[0])
+        except (FileNotFoundError, IndexError, ValueError):
+            return math.nan
     try:
         fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     except FileNotFoundError:
@@ -391,6 +404,14 @@ def bag_figures(raw: list[Any], t0_ns: int, t1_ns: int, rate: float) -> dict[str
             if joint_states else math.nan}
 
 
+def published_counts(raw: list[Any]) -> dict[str, int]:
+    """Messages per topic in the bag (the recorder's count over the whole run)."""
+    counts: dict[str, int] = {}
+    for m in raw:
+        counts[m.channel.topic] = counts.get(m.channel.topic, 0) + 1
+    return counts
+
+
 def observer_coverage(raw: list[Any], observed: dict[str, list[int]]) -> dict[str, tuple[int, int]]:
     """Per stream: (samples the observer received, samples the bag holds published within the
     observer's first and last receipt)."""
@@ -431,7 +452,52 @@ def controller_loop_stats(raw: list[Any], t0_ns: int, t1_ns: int) -> dict[str, f
     return out
 
 
-def measure_machine(rate: float, layout: str, moves: int, feed: float, priority: int) -> dict[str, Any]:
+FOXGLOVE_CLIENT_DIR = ROOT / "tests" / "foxglove_client"
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port: int = probe.getsockname()[1]
+        return port
+
+
+def start_foxglove_client(url: str) -> subprocess.Popen[bytes]:
+    """The node Foxglove client streaming (and decoding) every channel until SIGINT; installs its
+    pinned packages first (`npm ci`) when they are missing."""
+    import shutil
+
+    node, npm = shutil.which("node"), shutil.which("npm")
+    if node is None or npm is None:
+        raise SystemExit("--foxglove needs node and npm (the Foxglove protocol client of "
+                         "tests/foxglove_client)")
+    if not (FOXGLOVE_CLIENT_DIR / "node_modules" / ".package-lock.json").is_file():
+        subprocess.run([npm, "ci", "--no-audit", "--no-fund"], cwd=FOXGLOVE_CLIENT_DIR, check=True,
+                       timeout=300)
+    return subprocess.Popen(["timeout", "--signal=INT", "7200", node, "client.mjs", "--url", url, "--stream",
+                             "--decode-all", "--timeout", "7000"], cwd=FOXGLOVE_CLIENT_DIR,
+                            stdout=subprocess.PIPE, start_new_session=True)
+
+
+def stop_foxglove_client(client: subprocess.Popen[bytes]) -> dict[str, Any]:
+    """SIGINT to its process group (by PID); its JSON report (received per topic, errors)."""
+    import signal
+
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(client.pid, signal.SIGINT)
+    try:
+        out, _ = client.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        os.killpg(client.pid, signal.SIGKILL)
+        out, _ = client.communicate()
+    lines = out.decode(errors="replace").strip().splitlines()
+    return json.loads(lines[-1]) if lines else {"received": {}, "errors": ["client printed nothing"]}
+
+
+def measure_machine(rate: float, layout: str, moves: int, feed: float, priority: int,
+                    foxglove: bool = False) -> dict[str, Any]:
     from pkm_controller.bag.reader import read_bag
     from pkm_controller.launcher import Launcher, LaunchOptions
 
@@ -439,29 +505,42 @@ def measure_machine(rate: float, layout: str, moves: int, feed: float, priority:
     with tempfile.TemporaryDirectory() as tmp:
         bag = str(Path(tmp) / "bench.mcap")
         options = LaunchOptions(run_name="bench", bag_path=bag, quiet=True, rate_hz=rate,
-                                single_process=layout == "single", realtime_priority=priority)
+                                single_process=layout == "single", realtime_priority=priority,
+                                foxglove=foxglove, foxglove_port=_free_port() if foxglove else 0)
         launcher = Launcher(options)
         launcher.start()
         observer_out = str(Path(tmp) / "observer.json")
         observer = None
         client = None
+        viewer_client = None
+        viewer_report: dict[str, Any] = {}
         try:
             launcher.wait_ready(40.0)
             observer = _spawn_role(OBSERVER_ROLE, "3600", observer_out)
+            if foxglove:
+                assert launcher.viewer_address is not None
+                viewer_client = start_foxglove_client(launcher.viewer_address)
             client = BenchClient()
             assert client.wait_matched(20.0), "machine not ready"
-            time.sleep(2.0)  # the observer's subscriptions match
+            time.sleep(2.0)  # the observer's subscriptions match (and the viewer's client subscribes)
             cpu0 = {c.name: cpu_seconds(c.pid) for c in launcher.children}
             cpu0["observer"] = cpu_seconds(observer.pid)
+            if viewer_client is not None:
+                cpu0["foxglove client"] = cpu_seconds(viewer_client.pid, children=True)
             t0_wall, t0_ns = time.monotonic(), time.time_ns()
             results = [client.move(target, feed, 30.0) for target in targets]
             window = time.monotonic() - t0_wall
             t1_ns = time.time_ns()
             cpu = {c.name: 100.0 * (cpu_seconds(c.pid) - cpu0[c.name]) / window for c in launcher.children}
             cpu["observer"] = 100.0 * (cpu_seconds(observer.pid) - cpu0["observer"]) / window
+            if viewer_client is not None:
+                cpu["foxglove client"] = 100.0 * (cpu_seconds(viewer_client.pid, children=True)
+                                                  - cpu0["foxglove client"]) / window
         finally:
             if client is not None:
                 client.close()
+            if viewer_client is not None:
+                viewer_report = stop_foxglove_client(viewer_client)
             if observer is not None:
                 Path(observer_out + ".stop").touch()
                 observer.wait(20)
@@ -470,6 +549,10 @@ def measure_machine(rate: float, layout: str, moves: int, feed: float, priority:
         figures = bag_figures(raw, t0_ns, t1_ns, rate)
         observed = json.loads(Path(observer_out).read_text()) if Path(observer_out).exists() else {}
         figures["observer"] = observer_coverage(raw, observed)
+        if foxglove:
+            figures["foxglove"] = {"received": viewer_report.get("received", {}),
+                                   "errors": viewer_report.get("errors", [])[:5],
+                                   "published": published_counts(raw)}
     outcomes: dict[str, int] = {}
     for r in results:
         outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
@@ -484,7 +567,7 @@ def measure_machine(rate: float, layout: str, moves: int, feed: float, priority:
             "moved_on_machine": distribution([r["moved_stamp_ms"] for r in results if "moved_stamp_ms" in r]),
             "cpu_percent": cpu, "machine_cpu_percent": machine_cpu,
             "machine_and_recorder_cpu_percent": machine_cpu + cpu.get("recorder", 0.0),
-            **figures}
+            "foxglove": foxglove, **figures}
 
 
 def measure_demo_loop(minutes: float) -> dict[str, Any]:
@@ -557,6 +640,13 @@ def print_machine(m: dict[str, Any], floor: dict[str, float], pingpong: dict[str
           f"  (with the recorder: {m['machine_and_recorder_cpu_percent']:.1f})")
     print("observer received / published in its window: "
           + ", ".join(f"{t} {got}/{published}" for t, (got, published) in m["observer"].items()))
+    if m.get("foxglove"):
+        fox = m["foxglove"] if isinstance(m["foxglove"], dict) else {}
+        print("foxglove client received / recorded over the run (from its subscription on): "
+              + ", ".join(f"{t} {n}/{fox.get('published', {}).get(t, 0)}"
+                          for t, n in sorted(fox.get("received", {}).items())))
+        if fox.get("errors"):
+            print(f"foxglove client errors: {fox['errors']}")
 
 
 def main() -> int:
@@ -572,6 +662,8 @@ def main() -> int:
                         help="SCHED_FIFO priorities of the loops to measure (0 = normal scheduling)")
     parser.add_argument("--demo-minutes", type=float, default=0.0, help="also loop the demo part this long")
     parser.add_argument("--json", default="", help="also write the results to this file")
+    parser.add_argument("--foxglove", action="store_true",
+                        help="with the live view on and a Foxglove client streaming every channel")
     parser.add_argument("--role", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role:
@@ -592,7 +684,7 @@ def main() -> int:
         for layout in args.layouts:
             for rate in args.rates:
                 floor = measure_timer_floor(rate, args.floor_seconds)
-                machine = measure_machine(rate, layout, args.moves, args.feed, priority)
+                machine = measure_machine(rate, layout, args.moves, args.feed, priority, args.foxglove)
                 results[f"timer_floor_{rate:g}_{layout}_{priority}"] = floor
                 results[f"machine_{rate:g}_{layout}_{priority}"] = machine
                 print_machine(machine, floor, pingpong)

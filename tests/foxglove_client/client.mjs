@@ -4,11 +4,14 @@
 //
 //   node client.mjs --url ws://127.0.0.1:8765 [--topics /joint_states,/pkm/margins/measured]
 //        [--count 5] [--timeout 20] [--call '/pkm_controller/enable={"enable":true}'] [--parameters]
+//        [--stream [--decode-all]]
 //
 // Subscribes to every advertised channel (or those of --topics), waits until each of --topics has
 // `count` messages (or the timeout), optionally calls services (request JSON encoded to CDR with
 // the advertised request schema) and reads the parameters, then prints one JSON object on stdout:
 // {subprotocol, serverInfo, channels, received, samples, services, calls, parameters, errors}.
+// --stream (the benchmark's client): subscribe to every channel and keep receiving until SIGINT or
+// SIGTERM (or the timeout), then print; --decode-all decodes every message, as the app's panels do.
 
 // The @foxglove packages are CommonJS: their exports come through the default import.
 import wsProtocol from "@foxglove/ws-protocol";
@@ -24,7 +27,8 @@ const { MessageReader, MessageWriter } = serialization;
 const SUBPROTOCOLS = ["foxglove.sdk.v1", FoxgloveClient.SUPPORTED_SUBPROTOCOL];
 
 function parseArgs(argv) {
-  const args = { url: "ws://127.0.0.1:8765", topics: [], count: 3, timeout: 20, calls: [], parameters: false };
+  const args = { url: "ws://127.0.0.1:8765", topics: [], count: 3, timeout: 20, calls: [], parameters: false,
+    stream: false, decodeAll: false };
   for (let i = 0; i < argv.length; i++) {
     const flag = argv[i];
     const value = () => argv[++i];
@@ -37,6 +41,8 @@ function parseArgs(argv) {
       const at = text.indexOf("=");
       args.calls.push({ name: at < 0 ? text : text.slice(0, at), request: at < 0 ? {} : JSON.parse(text.slice(at + 1)) });
     } else if (flag === "--parameters") args.parameters = true;
+    else if (flag === "--stream") args.stream = true;
+    else if (flag === "--decode-all") args.decodeAll = true;
     else throw new Error(`unknown argument ${flag}`);
   }
   return args;
@@ -62,6 +68,7 @@ const out = {
   subprotocol: null, serverInfo: null, channels: [], received: {}, samples: {}, services: [], calls: {},
   parameters: null, errors: [],
 };
+function note(text) { if (out.errors.length < 50) out.errors.push(text); } // bounded: a stream may fail often
 const readers = new Map(); // subscription id -> {topic, reader}
 const ws = new WebSocket(args.url, SUBPROTOCOLS);
 const client = new FoxgloveClient({ ws });
@@ -75,13 +82,13 @@ function finish(code) {
   process.exit(code);
 }
 
-const timer = setTimeout(() => { out.errors.push(`timeout after ${args.timeout} s`); finish(0); }, args.timeout * 1000);
+const timer = setTimeout(() => { note(`timeout after ${args.timeout} s`); finish(0); }, args.timeout * 1000);
 
 client.on("open", () => { out.subprotocol = ws.protocol; });
-client.on("error", (error) => { out.errors.push(String(error?.message ?? error)); });
-client.on("close", () => { if (!finished) { out.errors.push("connection closed"); finish(1); } });
+client.on("error", (error) => { note(String(error?.message ?? error)); });
+client.on("close", () => { if (!finished) { note("connection closed"); finish(1); } });
 client.on("serverInfo", (info) => { out.serverInfo = info; });
-client.on("status", (status) => { out.errors.push(`status ${status.level}: ${status.message}`); });
+client.on("status", (status) => { note(`status ${status.level}: ${status.message}`); });
 
 client.on("advertise", (channels) => {
   for (const channel of channels) {
@@ -92,7 +99,7 @@ client.on("advertise", (channels) => {
       const reader = new MessageReader(definitions(channel.schema));
       readers.set(client.subscribe(channel.id), { topic: channel.topic, reader });
     } catch (error) {
-      out.errors.push(`${channel.topic}: schema not parsed: ${error.message}`);
+      note(`${channel.topic}: schema not parsed: ${error.message}`);
     }
   }
 });
@@ -102,11 +109,13 @@ client.on("message", ({ subscriptionId, data }) => {
   if (!entry) return;
   out.received[entry.topic] = (out.received[entry.topic] ?? 0) + 1;
   const samples = (out.samples[entry.topic] ??= []);
-  if (samples.length < args.count) {
+  if (args.decodeAll && samples.length >= args.count) {
+    try { entry.reader.readMessage(data); } catch (error) { note(`${entry.topic}: not decoded: ${error.message}`); }
+  } else if (samples.length < args.count) {
     try {
       samples.push(plain(entry.reader.readMessage(data)));
     } catch (error) {
-      out.errors.push(`${entry.topic}: not decoded: ${error.message}`);
+      note(`${entry.topic}: not decoded: ${error.message}`);
     }
   }
   maybeDone();
@@ -166,6 +175,7 @@ function startCalls() {
 
 let parametersAsked = false;
 function maybeDone() {
+  if (args.stream) return; // until a signal or the timeout
   const topicsDone = args.topics.every((t) => (out.samples[t]?.length ?? 0) >= args.count);
   if (!topicsDone) return;
   startCalls();
@@ -185,6 +195,9 @@ function maybeDone() {
     clearTimeout(timer);
     finish(0);
   }
+}
+for (const signal of ["SIGINT", "SIGTERM"]) {
+  process.on(signal, () => { clearTimeout(timer); finish(0); });
 }
 // With no topics to wait for, calls and parameters start once the services are advertised.
 setTimeout(maybeDone, 500);

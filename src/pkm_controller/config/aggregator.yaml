@@ -31,12 +31,6 @@ analyzers:
     aggregator:
       type: diagnostic_aggregator/GenericAnalyzer
       path: Diagnostics
-      startswith: [ 'pkm_diagnostic_aggregator:' ]
-      remove_prefix: [ 'pkm_diagnostic_aggregator' ]
-      timeout: 5.0
-    viewer:
-      type: diagnostic_aggregator/GenericAnalyzer
-      path: Live view
-      startswith: [ 'pkm_foxglove:' ]
-      remove_prefix: [ 'pkm_foxglove' ]
+      startswith: [ 'pkm_diagnostic_aggregator:', 'pkm_foxglove:' ]   # the live view, when it runs
+      remove_prefix: [ 'pkm_diagnostic_aggregator', 'pkm_foxglove' ]  # -> /PKM/Diagnostics/live view
       timeout: 5.0

@@ -25,8 +25,9 @@ DEFAULT_PORT = 8765
 """Foxglove's default WebSocket port (foxglove_bridge's and the app's default)."""
 MESSAGE_ENCODING = "cdr"
 SCHEMA_ENCODING = "ros2msg"
-SERVICE_CALL_TIMEOUT_S = 3.0
-"""How long a Foxglove service call waits for the ROS service's answer before it fails (s)."""
+SERVICE_CALL_TIMEOUT_S = 5.0
+"""How long a Foxglove service call waits for the ROS service (its discovery and its answer)
+before it fails (s); a loaded 2-core host has taken seconds."""
 MESSAGE_BACKLOG = 4096
 """Messages the server queues per client before dropping the oldest (~0.6 s of the machine's
 ~6.5 kHz of streams; the SDK's default 1024 is ~0.15 s, less than a descheduling here)."""
@@ -68,7 +69,8 @@ def channel_table(specs: Iterable[topics.TopicSpec] = topics.MACHINE_TOPICS,
         except errors.PkmError as error:
             problems.append(f"{spec.name} ({spec.type}) not offered: {error}")
             continue
-        channels.append(ViewChannel(spec.name, schemas.normalise_type_name(spec.type), schema, view_qos(spec)))
+        type_name = schemas.normalise_type_name(spec.type)
+        channels.append(ViewChannel(spec.name, type_name, schema, view_qos(spec)))
     return channels, problems
 
 

@@ -371,7 +371,8 @@ VIEWER = ParameterTable(topics.VIEWER_NODE, (
                   "address the Foxglove WebSocket server binds to (localhost unless asked: it serves "
                   "the machine's services to whoever connects)",
                   Rule("a non-empty address", lambda value: bool(str(value).strip()))),
-    ParameterSpec("port", live_view.DEFAULT_PORT, "TCP port of the Foxglove WebSocket server (0 = any free port)",
+    ParameterSpec("port", live_view.DEFAULT_PORT,
+                  "TCP port of the Foxglove WebSocket server (0 = any free port)",
                   integer_within(0, 65535)),
     DIAGNOSTIC_PERIOD,
 ))

@@ -33,7 +33,7 @@ import time
 from typing import Any
 
 import foxglove
-from foxglove.websocket import Capability, ChannelView, Client
+from foxglove.websocket import Capability, ChannelView, Client, ServerListener
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.parameter import parameter_value_to_python
 from rclpy.serialization import deserialize_message, serialize_message
@@ -66,7 +66,7 @@ def _foxglove_parameter(name: str, value: Any) -> foxglove.Parameter:
     return foxglove.Parameter(name, value=value)
 
 
-class _Listener:
+class _Listener(ServerListener):
     """The server's callbacks (foxglove.websocket.ServerListener), run on the SDK's threads: they
     only record what clients want, or answer from what the node already holds."""
 
@@ -117,7 +117,8 @@ class FoxgloveNode(PkmNode):
         targets: list[tuple[Any, Any]] = []
         for channel in channels:
             fg_channel = foxglove.Channel(channel.topic, schema=_foxglove_schema(channel.schema),
-                                          message_encoding=live_view.MESSAGE_ENCODING, context=self._fg_context)
+                                          message_encoding=live_view.MESSAGE_ENCODING,
+                                          context=self._fg_context)
             subscription = self.create_subscription(
                 schemas.message_class(channel.type_name), channel.topic, never_called,
                 conversions.qos_profile(channel.qos), raw=True, callback_group=self._take_group)
@@ -127,7 +128,7 @@ class FoxgloveNode(PkmNode):
 
         self._service_clients: dict[str, Any] = {}
         fg_services = [self._foxglove_service(service) for service in services]
-        self._parameter_clients = {
+        self._parameter_clients: dict[str, tuple[Any, Any]] = {
             node: (self.create_client(ListParameters, f"/{node}/list_parameters"),
                    self.create_client(GetParameters, f"/{node}/get_parameters"))
             for node in live_view.PARAMETER_NODES}
@@ -208,13 +209,17 @@ class FoxgloveNode(PkmNode):
         try:
             ros_request = deserialize_message(payload, srv_type.Request)
         except Exception as error:
-            raise ValueError(f"{name}: the request is not a CDR {srv_type.__name__} request: {error}") from None
-        if not client.service_is_ready():
-            raise RuntimeError(f"{name}: no ROS service server (is the machine up?)")
+            raise ValueError(f"{name}: the request is not a CDR {srv_type.__name__} request: "
+                             f"{error}") from None
+        deadline = time.monotonic() + live_view.SERVICE_CALL_TIMEOUT_S
+        while not client.service_is_ready():  # discovery can lag on a loaded host
+            if time.monotonic() >= deadline:
+                raise RuntimeError(f"{name}: no ROS service server (is the machine up?)")
+            time.sleep(0.05)
         future = client.call_async(ros_request)
         done = threading.Event()
         future.add_done_callback(lambda _future: done.set())
-        if not done.wait(live_view.SERVICE_CALL_TIMEOUT_S):
+        if not done.wait(max(0.0, deadline - time.monotonic())):
             client.remove_pending_request(future)
             raise TimeoutError(f"{name}: no answer within {live_view.SERVICE_CALL_TIMEOUT_S:g} s")
         response = future.result()
@@ -257,7 +262,8 @@ class FoxgloveNode(PkmNode):
                 continue
             request = ListParameters.Request()
             future = list_client.call_async(request)
-            future.add_done_callback(lambda f, node=node, get_client=get_client: self._on_listed(node, get_client, f))
+            future.add_done_callback(
+                lambda f, node=node, get_client=get_client: self._on_listed(node, get_client, f))
 
     def _on_listed(self, node: str, get_client: Any, future: Any) -> None:
         result = future.result()

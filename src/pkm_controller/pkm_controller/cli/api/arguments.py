@@ -43,5 +43,6 @@ def add_foxglove_arguments(parser: argparse.ArgumentParser, flag_prefix: str = "
     parser.add_argument(f"{flag_prefix}host", dest="foxglove_host", default=None, metavar="ADDRESS",
                         help="address the Foxglove WebSocket server binds to (default 127.0.0.1, this "
                              "host only: anyone who connects can halt, reset and enable the machine)")
-    parser.add_argument(f"{flag_prefix}port", dest="foxglove_port", type=tcp_port, default=None, metavar="PORT",
+    parser.add_argument(f"{flag_prefix}port", dest="foxglove_port", type=tcp_port, default=None,
+                        metavar="PORT",
                         help="its TCP port (default 8765, Foxglove's; 0 = any free port)")
