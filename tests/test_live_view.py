@@ -98,3 +98,15 @@ def test_the_cli_flags_of_up_and_view():
     assert args.foxglove_host == "0.0.0.0" and args.foxglove_port == 0
     with pytest.raises(SystemExit):
         parser.parse_args(["view", "--port", "65536"])
+
+
+def test_the_tables_need_neither_rclpy_nor_foxglove():
+    import json
+    import subprocess
+    import sys
+
+    probe = ("import json, sys; import pkm_controller.live_view; "
+             "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules} & {'rclpy', 'foxglove'})))")
+    out = subprocess.run([sys.executable, "-c", probe], check=True, capture_output=True, text=True,
+                         timeout=60)
+    assert json.loads(out.stdout) == []
