@@ -404,12 +404,15 @@ def bag_figures(raw: list[Any], t0_ns: int, t1_ns: int, rate: float) -> dict[str
             if joint_states else math.nan}
 
 
-def published_counts(raw: list[Any]) -> dict[str, int]:
-    """Messages per topic in the bag (the recorder's count over the whole run)."""
-    counts: dict[str, int] = {}
-    for m in raw:
-        counts[m.channel.topic] = counts.get(m.channel.topic, 0) + 1
-    return counts
+def client_coverage(raw: list[Any], report: dict[str, Any]) -> dict[str, tuple[int, int]]:
+    """Per topic: (messages the Foxglove client received, messages the bag holds received within
+    the client's first and last message; log times: the viewer's and the recorder's receipt)."""
+    coverage: dict[str, tuple[int, int]] = {}
+    for topic, count in report.get("received", {}).items():
+        first, last = report.get("window", {}).get(topic, (0, 0))
+        recorded = sum(1 for m in raw if m.channel.topic == topic and first <= m.log_time <= last)
+        coverage[topic] = (int(count), recorded)
+    return coverage
 
 
 def observer_coverage(raw: list[Any], observed: dict[str, list[int]]) -> dict[str, tuple[int, int]]:
@@ -543,16 +546,15 @@ def measure_machine(rate: float, layout: str, moves: int, feed: float, priority:
                 viewer_report = stop_foxglove_client(viewer_client)
             if observer is not None:
                 Path(observer_out + ".stop").touch()
-                observer.wait(20)
+                observer.wait(60)  # 20 s was not enough under a load of 20 on 2 cores
             launcher.stop()
         raw, _ = read_bag(bag)  # read once: every figure below comes from these messages
         figures = bag_figures(raw, t0_ns, t1_ns, rate)
         observed = json.loads(Path(observer_out).read_text()) if Path(observer_out).exists() else {}
         figures["observer"] = observer_coverage(raw, observed)
         if foxglove:
-            figures["foxglove"] = {"received": viewer_report.get("received", {}),
-                                   "errors": viewer_report.get("errors", [])[:5],
-                                   "published": published_counts(raw)}
+            figures["foxglove"] = {"coverage": client_coverage(raw, viewer_report),
+                                   "errors": viewer_report.get("errors", [])[:5]}
     outcomes: dict[str, int] = {}
     for r in results:
         outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
@@ -642,9 +644,9 @@ def print_machine(m: dict[str, Any], floor: dict[str, float], pingpong: dict[str
           + ", ".join(f"{t} {got}/{published}" for t, (got, published) in m["observer"].items()))
     if m.get("foxglove"):
         fox = m["foxglove"] if isinstance(m["foxglove"], dict) else {}
-        print("foxglove client received / recorded over the run (from its subscription on): "
-              + ", ".join(f"{t} {n}/{fox.get('published', {}).get(t, 0)}"
-                          for t, n in sorted(fox.get("received", {}).items())))
+        coverage = sorted(fox.get("coverage", {}).items())
+        print("foxglove client received / recorded in its window: "
+              + ", ".join(f"{t} {got}/{recorded}" for t, (got, recorded) in coverage))
         if fox.get("errors"):
             print(f"foxglove client errors: {fox['errors']}")
 

@@ -9,7 +9,8 @@
 // Subscribes to every advertised channel (or those of --topics), waits until each of --topics has
 // `count` messages (or the timeout), optionally calls services (request JSON encoded to CDR with
 // the advertised request schema) and reads the parameters, then prints one JSON object on stdout:
-// {subprotocol, serverInfo, channels, received, samples, services, calls, parameters, errors}.
+// {subprotocol, serverInfo, channels, received, window, samples, services, calls, parameters, errors}
+// (window: per topic the first and last message's log time, ns).
 // --stream (the benchmark's client): subscribe to every channel and keep receiving until SIGINT or
 // SIGTERM (or the timeout), then print; --decode-all decodes every message, as the app's panels do.
 
@@ -65,7 +66,7 @@ function definitions(schemaText) {
 
 const args = parseArgs(process.argv.slice(2));
 const out = {
-  subprotocol: null, serverInfo: null, channels: [], received: {}, samples: {}, services: [], calls: {},
+  subprotocol: null, serverInfo: null, channels: [], received: {}, window: {}, samples: {}, services: [], calls: {},
   parameters: null, errors: [],
 };
 function note(text) { if (out.errors.length < 50) out.errors.push(text); } // bounded: a stream may fail often
@@ -104,10 +105,12 @@ client.on("advertise", (channels) => {
   }
 });
 
-client.on("message", ({ subscriptionId, data }) => {
+client.on("message", ({ subscriptionId, timestamp, data }) => {
   const entry = readers.get(subscriptionId);
   if (!entry) return;
   out.received[entry.topic] = (out.received[entry.topic] ?? 0) + 1;
+  const window = (out.window[entry.topic] ??= [Number(timestamp), 0]); // log times (ns), first and last
+  window[1] = Number(timestamp);
   const samples = (out.samples[entry.topic] ??= []);
   if (args.decodeAll && samples.length >= args.count) {
     try { entry.reader.readMessage(data); } catch (error) { note(`${entry.topic}: not decoded: ${error.message}`); }

@@ -245,6 +245,8 @@ class Launcher:
             missing = sorted(waiting - seen)
             if recorder and self.bag_path is None:
                 missing.append(topics.RECORDER_NODE)
+            if self.options.foxglove and self.viewer_address is None:
+                missing.append(f"{topics.VIEWER_NODE} (its server address)")
             raise errors.RosEnvironmentError(f"not up within {timeout_s:g} s: {', '.join(missing)}")
         finally:
             try_shutdown(context=context)
