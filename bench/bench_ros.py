@@ -405,12 +405,13 @@ def bag_figures(raw: list[Any], t0_ns: int, t1_ns: int, rate: float) -> dict[str
 
 
 def client_coverage(raw: list[Any], report: dict[str, Any]) -> dict[str, tuple[int, int]]:
-    """Per topic: (messages the Foxglove client received, messages the bag holds received within
-    the client's first and last message; log times: the viewer's and the recorder's receipt)."""
+    """Per topic: (messages the Foxglove client received, messages the bag holds published within
+    the client's first and last message). The client's times are the viewer's receipt, a few ms
+    after publication on a quiet host: a message or two at each edge may differ."""
     coverage: dict[str, tuple[int, int]] = {}
     for topic, count in report.get("received", {}).items():
         first, last = report.get("window", {}).get(topic, (0, 0))
-        recorded = sum(1 for m in raw if m.channel.topic == topic and first <= m.log_time <= last)
+        recorded = sum(1 for m in raw if m.channel.topic == topic and first <= m.publish_time <= last)
         coverage[topic] = (int(count), recorded)
     return coverage
 
