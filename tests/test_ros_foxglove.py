@@ -86,7 +86,7 @@ def test_a_foxglove_client_lists_subscribes_and_decodes_the_machine(spawn, node_
     watched = [topics.JOINT_STATES.name, topics.MARGINS_MEASURED.name, *(s.name for s in scene_topics())]
     result = run_client(node_binary, url, "--topics", ",".join(watched), "--count", "3",
                         "--call", '/pkm_controller/enable={"enable":true}', "--call", "/pkm_controller/halt",
-                        "--parameters", timeout_s=90)
+                        "--parameters", "--set", "/pkm_controller.command_timeout_s=2.0", timeout_s=90)
     assert [e for e in result["errors"] if not e.startswith("status")] == [], result["errors"]
     # foxglove-sdk 0.30 speaks foxglove.sdk.v1, which the client offered beside foxglove.websocket.v1.
     assert result["subprotocol"] == "foxglove.sdk.v1"
@@ -130,6 +130,10 @@ def test_a_foxglove_client_lists_subscribes_and_decodes_the_machine(spawn, node_
     assert values["/pkm_controller.control_rate_hz"] == 500.0
     assert values["/pkm_plant.publish_rate_hz"] == 500.0
     assert "/pkm_watchdog.loop_rate_hz" in values
+    # Read-only: a set is answered with the unchanged value and a warning that says why.
+    unchanged = {"name": "/pkm_controller.command_timeout_s", "type": "float64", "value": 0.5}
+    assert result["setResult"] == [unchanged]
+    assert any("read-only" in status["message"] for status in result["statuses"]), result["statuses"]
 
 
 def test_view_serves_a_machine_that_is_already_up(spawn, node_binary):

@@ -4,7 +4,7 @@
 //
 //   node client.mjs --url ws://127.0.0.1:8765 [--topics /joint_states,/pkm/margins/measured]
 //        [--count 5] [--timeout 20] [--call '/pkm_controller/enable={"enable":true}'] [--parameters]
-//        [--stream [--decode-all]]
+//        [--set '/pkm_controller.command_timeout_s=2.0'] [--stream [--decode-all]]
 //
 // Subscribes to every advertised channel (or those of --topics), waits until each of --topics has
 // `count` messages (or the timeout), optionally calls services (request JSON encoded to CDR with
@@ -29,7 +29,7 @@ const SUBPROTOCOLS = ["foxglove.sdk.v1", FoxgloveClient.SUPPORTED_SUBPROTOCOL];
 
 function parseArgs(argv) {
   const args = { url: "ws://127.0.0.1:8765", topics: [], count: 3, timeout: 20, calls: [], parameters: false,
-    stream: false, decodeAll: false };
+    stream: false, decodeAll: false, set: null };
   for (let i = 0; i < argv.length; i++) {
     const flag = argv[i];
     const value = () => argv[++i];
@@ -43,6 +43,11 @@ function parseArgs(argv) {
       args.calls.push({ name: at < 0 ? text : text.slice(0, at), request: at < 0 ? {} : JSON.parse(text.slice(at + 1)) });
     } else if (flag === "--parameters") args.parameters = true;
     else if (flag === "--stream") args.stream = true;
+    else if (flag === "--set") {
+      const text = value();
+      const at = text.indexOf("=");
+      args.set = { name: text.slice(0, at), value: JSON.parse(text.slice(at + 1)) };
+    }
     else if (flag === "--decode-all") args.decodeAll = true;
     else throw new Error(`unknown argument ${flag}`);
   }
@@ -66,7 +71,8 @@ function definitions(schemaText) {
 
 const args = parseArgs(process.argv.slice(2));
 const out = {
-  subprotocol: null, serverInfo: null, channels: [], received: {}, window: {}, samples: {}, services: [], calls: {},
+  subprotocol: null, serverInfo: null, channels: [], received: {}, window: {}, samples: {}, statuses: [],
+  setResult: null, services: [], calls: {},
   parameters: null, errors: [],
 };
 function note(text) { if (out.errors.length < 50) out.errors.push(text); } // bounded: a stream may fail often
@@ -89,7 +95,7 @@ client.on("open", () => { out.subprotocol = ws.protocol; });
 client.on("error", (error) => { note(String(error?.message ?? error)); });
 client.on("close", () => { if (!finished) { note("connection closed"); finish(1); } });
 client.on("serverInfo", (info) => { out.serverInfo = info; });
-client.on("status", (status) => { note(`status ${status.level}: ${status.message}`); });
+client.on("status", (status) => { out.statuses.push({ level: status.level, message: status.message }); });
 
 client.on("advertise", (channels) => {
   for (const channel of channels) {
@@ -155,7 +161,8 @@ client.on("serviceCallFailure", (failure) => {
 });
 
 client.on("parameterValues", (message) => {
-  out.parameters = plain(message.parameters);
+  if (message.id === "pkm-set") out.setResult = plain(message.parameters);
+  else out.parameters = plain(message.parameters);
   maybeDone();
 });
 
@@ -177,6 +184,7 @@ function startCalls() {
 }
 
 let parametersAsked = false;
+let setSent = false;
 function maybeDone() {
   if (args.stream) return; // until a signal or the timeout
   const topicsDone = args.topics.every((t) => (out.samples[t]?.length ?? 0) >= args.count);
@@ -194,7 +202,12 @@ function maybeDone() {
   }
   const callsDone = pendingCalls.size === 0 && Object.keys(out.calls).length === args.calls.length;
   const parametersDone = !args.parameters || (out.parameters && out.parameters.length > 0);
-  if (callsDone && parametersDone) {
+  if (parametersDone && args.set && !setSent) {
+    setSent = true;
+    client.setParameters([args.set], "pkm-set");
+  }
+  const setDone = !args.set || out.setResult !== null;
+  if (callsDone && parametersDone && setDone) {
     clearTimeout(timer);
     finish(0);
   }
