@@ -143,7 +143,7 @@ def test_view_serves_a_machine_that_is_already_up(spawn, node_binary):
     view = spawn([*VIEW, "--port", str(port)], timeout_s=200, name="view")
     url = live_view.server_address("127.0.0.1", port)
     listening = f"foxglove server on {url}"
-    assert wait_for(lambda: listening in view.output() or not view.running(), 60), view.output()
+    assert wait_for(lambda: listening in view.output() or not view.running(), MACHINE_UP_S), view.output()
     result = run_client(node_binary, url, "--topics", topics.CONTROLLER_STATE.name, "--count", "2",
                         "--call", "/pkm_controller/halt", timeout_s=60)
     assert [e for e in result["errors"] if not e.startswith("status")] == [], result["errors"]
