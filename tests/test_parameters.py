@@ -22,6 +22,8 @@ from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.parameter import Parameter
 
 from pkm_controller import diagnostics, errors, parameters, safety
+from pkm_controller.errors import ConfigError
+from pkm_controller.kinematics import SafetyLimits
 from pkm_controller.machine import dump_machine, load_machine
 from pkm_controller.nodes._runner import declare_parameters
 
@@ -72,8 +74,8 @@ def test_the_defaults_are_what_the_machine_ran_with():
     # Issue 12: plant.yaml ran 0.2 s and 30 mm while the node's code said 0.1 s and 5 mm; the
     # controller node blended within 0.5 mm while trajectory.LimiterConfig says 0 (exact stop).
     plant, controller = parameters.PLANT, parameters.CONTROLLER
-    assert plant["command_timeout_s"].default == 0.2
-    assert plant["following_error_limit"].default == 0.03
+    assert plant["command_timeout_s"].default == 0.2 == SafetyLimits().plant_command_timeout_s
+    assert plant["following_error_limit"].default == 0.03 == SafetyLimits().plant_following_error_limit
     assert controller["blend_tolerance"].default == 5e-4
     # Each default follows its own rule (but the player's bag, which has to be given).
     for table in parameters.TABLES:
@@ -197,22 +199,71 @@ def test_a_threshold_given_as_a_parameter_must_be_the_machine_files(tmp_path):
 
 def test_the_controller_accepts_its_settable_parameters_by_their_rules():
     changes: list[dict[str, Any]] = []
-    node = ParameterNode("pkm_controller", {"command_timeout_s": 0.25})
+    node = ParameterNode("pkm_controller", {"arrival_feedback_tolerance": 1e-4})
     declared = declare_parameters(node, parameters.CONTROLLER, on_change=changes.append)
-    assert declared["command_timeout_s"] == 0.25 and declared["blend_tolerance"] == 5e-4
+    assert declared["arrival_feedback_tolerance"] == 1e-4 and declared["blend_tolerance"] == 5e-4
     settable = {name for name in parameters.CONTROLLER.names if not node.descriptors[name].read_only}
-    assert settable == {"command_timeout_s", "require_watchdog", "watchdog_timeout_s",
-                        "following_error_limit", "arrival_feedback_tolerance"}
-    assert node.set("command_timeout_s", 0.3).successful and changes == [{"command_timeout_s": 0.3}]
-    assert node.set("require_watchdog", False).successful
-    refused = node.set("command_timeout_s", -1.0)
+    assert settable == {"arrival_feedback_tolerance"}
+    assert node.set("arrival_feedback_tolerance", 2e-4).successful
+    assert changes == [{"arrival_feedback_tolerance": 2e-4}]
+    refused = node.set("arrival_feedback_tolerance", -1.0)
     assert not refused.successful
-    assert refused.reason == "command_timeout_s = -1.0: must be a finite number > 0"
+    assert refused.reason == "arrival_feedback_tolerance = -1.0: must be a finite number > 0"
     refused = node.set("max_feed", 0.1)
     assert not refused.successful and "read-only while running" in refused.reason
     assert not node.set("halt_threshold", 0.05).successful
     assert not node.set("no_such_parameter", 1.0).successful
-    assert len(changes) == 2
+    assert len(changes) == 1
+
+
+SAFETY_PARAMETERS = {  # node parameter -> the machine file's safety field (issue 9: one owner)
+    "pkm_controller": {"command_timeout_s": "command_timeout_s", "require_watchdog": "require_watchdog",
+                       "watchdog_timeout_s": "watchdog_timeout_s",
+                       "following_error_limit": "following_error_limit",
+                       "feedback_timeout_s": "feedback_timeout_s"},
+    "pkm_watchdog": {"stale_timeout_s": "watchdog_stale_timeout_s"},
+    "pkm_plant": {"command_timeout_s": "plant_command_timeout_s",
+                  "following_error_limit": "plant_following_error_limit"},
+}
+
+
+def test_no_client_changes_a_protective_limit_on_a_running_machine():
+    # Issue 9: any process on the domain could set require_watchdog:=false or
+    # following_error_limit:=1000 on the running controller.
+    for table in (parameters.CONTROLLER, parameters.WATCHDOG, parameters.PLANT):
+        node = ParameterNode(table.node)
+        declared = declare_parameters(node, table)
+        for name, field in SAFETY_PARAMETERS[table.node].items():
+            assert table[name].machine_field == f"safety.{field}" and not table[name].settable
+            assert node.descriptors[name].read_only
+            assert declared[name] == getattr(SafetyLimits(), field)
+            hostile = False if isinstance(declared[name], bool) else 1000.0
+            refused = node.set(name, hostile)
+            assert not refused.successful, (table.node, name)
+            assert f"the machine file's safety.{field}" in refused.reason
+            assert node.values[name] == declared[name]  # unchanged
+
+
+def test_the_protective_limits_come_from_the_machine_file(tmp_path):
+    from dataclasses import replace
+
+    strict = replace(SafetyLimits(), following_error_limit=0.002, require_watchdog=False,
+                     plant_command_timeout_s=0.1, watchdog_stale_timeout_s=0.3)
+    path = tmp_path / "strict.yaml"
+    path.write_text(dump_machine(replace(load_machine(), safety=strict)))
+    assert load_machine(path).safety == strict
+    node = ParameterNode("pkm_controller", {"machine_file": str(path)})
+    declared = declare_parameters(node, parameters.CONTROLLER)
+    assert (declared["following_error_limit"], declared["require_watchdog"]) == (0.002, False)
+    plant = ParameterNode("pkm_plant", {"machine_file": str(path)})
+    assert declare_parameters(plant, parameters.PLANT)["command_timeout_s"] == 0.1
+    watchdog = ParameterNode("pkm_watchdog", {"machine_file": str(path)})
+    assert declare_parameters(watchdog, parameters.WATCHDOG)["stale_timeout_s"] == 0.3
+    # A different value at start (a parameter file, -p) is a configuration error, not ignored.
+    with pytest.raises(ConfigError, match=r"differs from safety\.following_error_limit"):
+        declare_parameters(ParameterNode("pkm_controller", {"machine_file": str(path),
+                                                            "following_error_limit": 1000.0}),
+                           parameters.CONTROLLER)
 
 
 def test_the_plant_accepts_fault_injection_by_its_rules():

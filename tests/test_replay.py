@@ -160,7 +160,8 @@ def test_replaying_the_setpoints_into_a_live_machine_re_runs_the_part(spawn, tmp
     same rest positions (IK of the same poses) and a path within the plant's following-error
     bound of the recorded one."""
     import numpy as np
-    import yaml
+
+    from pkm_controller.machine import load_machine
 
     bag = reference_bag()
     new_bag = tmp_path / "rerun.mcap"
@@ -187,8 +188,7 @@ def test_replaying_the_setpoints_into_a_live_machine_re_runs_the_part(spawn, tmp
     # Same rest positions in the same order: the IK of the same setpoints (to float rounding).
     assert len(holds_after) == len(holds_before), (holds_before, holds_after)
     assert np.allclose(holds_after, holds_before, rtol=0, atol=1e-9), (holds_before, holds_after)
-    plant = yaml.safe_load((REPO_ROOT / "src" / "pkm_controller" / "config" / "plant.yaml").read_text())
-    tolerance = float(next(iter(plant.values()))["ros__parameters"]["following_error_limit"])
+    tolerance = load_machine().safety.plant_following_error_limit  # the plant's own fault bound
     path_before = np.array(before)
     worst = max(float(np.min(np.linalg.norm(path_before - np.array(p), axis=1))) for p in after[::3])
     assert worst <= tolerance, f"replayed joint commands leave the recorded path by {worst:.2e} m"

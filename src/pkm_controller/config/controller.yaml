@@ -1,18 +1,15 @@
 # Parameters of the IK controller (node pkm_controller). Units: m, rad, s.
 # A documented copy of the defaults in pkm_controller/parameters.py (CONTROLLER: descriptions, rules,
 # which are settable while running); tests/test_parameters.py checks that the two agree. The
-# thresholds of the combined margin (decelerate, halt, leaving multiplier) are the machine file's.
+# thresholds of the combined margin (decelerate, halt, leaving multiplier) and the protective limits
+# (command, feedback and watchdog timeouts, following-error limit, require_watchdog) are the machine
+# file's (machine.yaml `thresholds:` and `safety:`): read-only parameters here, set there.
 pkm_controller:
   ros__parameters:
     machine_file: ""              # "" = src/pkm_controller/config/machine.yaml
     control_rate_hz: 500.0        # Hz
     realtime_priority: 50         # SCHED_FIFO priority of the loop thread, 0 = normal scheduling
-    command_timeout_s: 0.5        # s, refuse setpoints whose header.stamp is older (zero stamp = now); settable
-    require_watchdog: true        # no margins from the watchdog -> halt ("watchdog silent"); settable
-    watchdog_timeout_s: 0.5       # s; settable
-    following_error_limit: 0.05   # settable; m per joint, feedback vs the reference in force at the feedback stamp: a backstop; the plant's own 30 mm check is the primary one
     arrival_feedback_tolerance: 5.0e-5  # m; settable
-    feedback_timeout_s: 0.2       # s without joint_states -> hold
     start_enabled: true
     max_feed: 0.2                 # m/s
     default_feed: 0.05            # m/s

@@ -24,3 +24,12 @@ joint_limits:   # travel m, velocity m/s, acceleration m/s^2, effort N
   rho1: {lower: -2.029962095325949, upper: 0.029962095325949012, velocity: 0.5, acceleration: 5.0, effort: 2000.0}
   rho2: {lower: -2.029962095325949, upper: 0.029962095325949012, velocity: 0.5, acceleration: 5.0, effort: 2000.0}
   rho3: {lower: -2.6352328660350866, upper: 0.7266781816569434, velocity: 0.5, acceleration: 5.0, effort: 2000.0}
+safety:   # protective limits; read-only parameters of the nodes that apply them
+  command_timeout_s: 0.5              # s: the controller refuses a setpoint or trajectory stamped longer ago
+  feedback_timeout_s: 0.2             # s: joint_states silence that makes the controller hold
+  watchdog_timeout_s: 0.5             # s: watchdog silence that halts the controller (require_watchdog)
+  require_watchdog: true              # no margins from the watchdog within watchdog_timeout_s -> halt
+  following_error_limit: 0.05         # m per joint: the controller's backstop (feedback vs reference at its stamp)
+  watchdog_stale_timeout_s: 0.5       # s: input silence -> the watchdog's STALE_INPUT, velocity scale 0
+  plant_command_timeout_s: 0.2        # s: older commands bring the plant's axes to a controlled stop
+  plant_following_error_limit: 0.03   # m: following error that faults a plant axis (named)

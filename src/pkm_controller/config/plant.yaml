@@ -1,14 +1,13 @@
 # Parameters of the simulated plant (node pkm_plant). Units: m, m/s, N, s.
 # A documented copy of the defaults in pkm_controller/parameters.py (PLANT); tests/test_parameters.py
-# checks that the two agree. Only the fault injection is settable while running.
+# checks that the two agree. Only the fault injection is settable while running. command_timeout_s
+# and following_error_limit are the machine file's (machine.yaml `safety:`, read-only here).
 pkm_plant:
   ros__parameters:
     machine_file: ""
     plant_rate_hz: 1000.0         # Hz, servo step of the model (LinuxCNC servo period: 1 ms)
     publish_rate_hz: 500.0        # Hz, loop and /joint_states + /pkm/tool_pose rate (the control rate; the model sub-steps at plant_rate_hz)
     realtime_priority: 50         # SCHED_FIFO priority of the loop thread, 0 = normal scheduling
-    command_timeout_s: 0.2        # s, stale commands -> controlled stop (0.2, not the model's 0.1: a loaded 2-core host deschedules a Python node for ~0.1 s)
-    following_error_limit: 0.03   # m, faults the axis (named); joints reach 0.5 m/s in the demo, and 30 mm rides out ~60 ms scheduling stalls of a loaded 2-core host there (10 mm faulted a demo run)
     position_gain: 200.0          # 1/s
     drive_lag_s: 0.005            # s
     encoder_resolution: 1.0e-6    # m

@@ -2,11 +2,11 @@
 # A documented copy of the defaults in pkm_controller/parameters.py (WATCHDOG); tests/test_parameters.py
 # checks that the two agree. None is settable while running. The thresholds of the combined margin
 # (decelerate_threshold, halt_threshold, leaving_multiplier) are the machine file's, which the
-# controller applies too: see `thresholds:` in machine.yaml.
+# controller applies too: see `thresholds:` in machine.yaml; stale_timeout_s is the machine file's
+# safety.watchdog_stale_timeout_s.
 pkm_watchdog:
   ros__parameters:
     machine_file: ""
-    stale_timeout_s: 0.5          # s without an input -> STALE_INPUT, velocity scale 0
     lookahead_s: 0.02             # s, horizon of the approaching/leaving test
     stale_publish_rate_hz: 50.0   # Hz
     loop_rate_hz: 500.0           # Hz, the loop that evaluates every commanded and measured sample (the control rate)

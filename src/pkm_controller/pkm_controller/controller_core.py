@@ -34,7 +34,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from pkm_controller import errors
-from pkm_controller.kinematics import JOINT_NAMES, Geometry, Status, Vec3, direct_kinematics, margins
+from pkm_controller.kinematics import (
+    JOINT_NAMES,
+    Geometry,
+    SafetyLimits,
+    Status,
+    Vec3,
+    direct_kinematics,
+    margins,
+)
 from pkm_controller.safety import (
     CommandStatus,
     HysteresisMonitor,
@@ -137,12 +145,13 @@ class ControllerConfig:
     """
 
     period_s: float = 0.002
-    command_timeout_s: float = 0.5
-    require_watchdog: bool = True
-    watchdog_timeout_s: float = 0.5
-    following_error_limit: float = 0.05
+    # The protective limits' defaults are the machine file's (kinematics.SafetyLimits).
+    command_timeout_s: float = SafetyLimits.command_timeout_s
+    require_watchdog: bool = SafetyLimits.require_watchdog
+    watchdog_timeout_s: float = SafetyLimits.watchdog_timeout_s
+    following_error_limit: float = SafetyLimits.following_error_limit
     arrival_feedback_tolerance: float = 5e-5
-    feedback_timeout_s: float = 0.2
+    feedback_timeout_s: float = SafetyLimits.feedback_timeout_s
     start_enabled: bool = True
     max_catch_up_s: float = 0.01
     history_s: float = 2.0

@@ -142,6 +142,48 @@ class Thresholds:
                               f"leg3_min = {self.leg3_min!r}")
 
 
+@dataclass(frozen=True)
+class SafetyLimits:
+    """The machine's protective timeouts and following-error limits: the machine file's `safety`.
+
+    They guard the machine, so, like LinuxCNC's INI limits, they have one place (the machine
+    file) and no client can change them on a running machine: the nodes show them as read-only
+    parameters (parameters.py). Times in s, lengths in m.
+
+    command_timeout_s: the controller refuses a setpoint or trajectory stamped longer ago.
+    feedback_timeout_s: joint-state silence after which the controller holds.
+    watchdog_timeout_s: watchdog silence after which the controller halts (require_watchdog).
+    require_watchdog: halt when no watchdog verdict arrives within watchdog_timeout_s.
+    following_error_limit: the controller's backstop: feedback vs the reference in force at the
+        feedback's stamp, per joint.
+    watchdog_stale_timeout_s: input silence after which the watchdog reports STALE_INPUT.
+    plant_command_timeout_s: commands older than this bring the plant's axes to a controlled stop
+        (0.2 s: a loaded 2-core host deschedules a Python node for ~0.1 s).
+    plant_following_error_limit: following error that faults a plant axis (30 mm rides out
+        ~60 ms scheduling stalls at the demo's 0.5 m/s; 10 mm faulted a demo run).
+    """
+
+    command_timeout_s: float = 0.5
+    feedback_timeout_s: float = 0.2
+    watchdog_timeout_s: float = 0.5
+    require_watchdog: bool = True
+    following_error_limit: float = 0.05
+    watchdog_stale_timeout_s: float = 0.5
+    plant_command_timeout_s: float = 0.2
+    plant_following_error_limit: float = 0.03
+
+    def __post_init__(self) -> None:
+        numbers = {name: getattr(self, name) for name in self.__dataclass_fields__
+                   if name != "require_watchdog"}
+        for name, value in numbers.items():
+            if isinstance(value, bool) or not isinstance(value, int | float) \
+                    or not math.isfinite(value) or value <= 0.0:
+                raise ConfigError(f"SafetyLimits.{name} = {value!r}: must be a finite number > 0")
+        if not isinstance(self.require_watchdog, bool):
+            raise ConfigError(f"SafetyLimits.require_watchdog = {self.require_watchdog!r}: must be "
+                              "true or false")
+
+
 @dataclass(frozen=True, slots=True)
 class AxisLimits:
     """Travel and dynamic limits of one prismatic actuator.
@@ -247,6 +289,7 @@ class Geometry:
     center: tuple[float, float] = (0.0, 0.0)
     thresholds: Thresholds = Thresholds()
     joint_limits: JointLimits | None = None
+    safety: SafetyLimits = SafetyLimits()
     workspace: Workspace | None = None
     beta_range: tuple[float, float] = (-0.8, 0.8)
     name: str = "paper-default"
@@ -266,6 +309,8 @@ class Geometry:
             raise ConfigError(f"Geometry.beta_range = {self.beta_range!r}: must contain 0")
         if not isinstance(self.thresholds, Thresholds):
             raise ConfigError(f"Geometry.thresholds = {self.thresholds!r}: need Thresholds")
+        if not isinstance(self.safety, SafetyLimits):
+            raise ConfigError(f"Geometry.safety = {self.safety!r}: need SafetyLimits")
 
     @staticmethod
     def paper_default() -> Geometry:

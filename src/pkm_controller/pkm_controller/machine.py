@@ -4,9 +4,9 @@ Uses PyYAML, so it is not part of the numpy-only core. Every field is validated 
 error names the file, the field (dotted path, e.g. `joint_limits.rho2.lower`) and the bad value
 (`errors.MachineFileError`).
 
-Schema (all keys required except `work_offsets` and the `thresholds` after leg3_min, whose
-defaults are kinematics.Thresholds'; `workspace` and `joint_limits` may be `null`; no other keys
-allowed):
+Schema (all keys required except `work_offsets`, `safety` and the `thresholds` after leg3_min,
+whose defaults are kinematics.SafetyLimits' and Thresholds'; `workspace` and `joint_limits` may be
+`null`; no other keys allowed):
 
     name: paper-default
     L: 1.0                      # parallelogram leg length, m
@@ -28,6 +28,9 @@ allowed):
       rho1: {lower: -1.45, upper: -0.55, velocity: 0.5, acceleration: 5.0, effort: 2000.0}
       rho2: {...}
       rho3: {...}
+    safety:                     # optional, each key too (kinematics.SafetyLimits' defaults):
+      command_timeout_s: 0.5    # the protective timeouts (s) and following-error limits (m) of
+      ...                       # the controller, the watchdog and the plant; read-only at run time
     work_offsets:               # optional: G-code coordinate systems G54 ... G59.3, origin in
       G54: [0.1, 0.0, 0.0]      # pkm_base (x m, y m, beta rad); missing ones are zero
 
@@ -51,6 +54,7 @@ from pkm_controller.kinematics import (
     AxisLimits,
     Geometry,
     JointLimits,
+    SafetyLimits,
     Thresholds,
     Vec3,
     Workspace,
@@ -59,8 +63,9 @@ from pkm_controller.part_program import WORK_OFFSET_CODES
 from pkm_controller.safety import WatchdogConfig
 
 _TOP_KEYS = ("name", "L", "L1", "L2", "psi", "center", "workspace", "beta_range", "thresholds",
-             "joint_limits", "work_offsets")
-_TOP_OPTIONAL = ("work_offsets",)
+             "joint_limits", "safety", "work_offsets")
+# Optional: files written before `safety` existed load with kinematics.SafetyLimits' defaults.
+_TOP_OPTIONAL = ("safety", "work_offsets")
 _THRESHOLD_KEYS = ("lambda_min", "lambda_max", "leg3_min", "singular_tolerance", "decelerate_threshold",
                    "halt_threshold", "leaving_multiplier")
 # Optional: files written before these keys existed load with kinematics.Thresholds' defaults.
@@ -74,6 +79,17 @@ _THRESHOLD_COMMENTS = {  # what dump_machine writes beside each threshold
     "halt_threshold": "combined margin at which approaching motion halts; setpoints at or below are refused",
     "leaving_multiplier": "motion leaving the edge is slowed up to decelerate_threshold x this (hysteresis)",
 }
+_SAFETY_COMMENTS = {  # what dump_machine writes beside each protective limit
+    "command_timeout_s": "s: the controller refuses a setpoint or trajectory stamped longer ago",
+    "feedback_timeout_s": "s: joint_states silence that makes the controller hold",
+    "watchdog_timeout_s": "s: watchdog silence that halts the controller (require_watchdog)",
+    "require_watchdog": "no margins from the watchdog within watchdog_timeout_s -> halt",
+    "following_error_limit": "m per joint: the controller's backstop (feedback vs reference at its stamp)",
+    "watchdog_stale_timeout_s": "s: input silence -> the watchdog's STALE_INPUT, velocity scale 0",
+    "plant_command_timeout_s": "s: older commands bring the plant's axes to a controlled stop",
+    "plant_following_error_limit": "m: following error that faults a plant axis (named)",
+}
+_SAFETY_KEYS = tuple(_SAFETY_COMMENTS)
 _WORKSPACE_KEYS = ("side", "angle")
 _AXIS_KEYS = ("lower", "upper", "velocity", "acceleration", "effort")
 
@@ -150,6 +166,22 @@ def _work_offsets(read: _Reader, raw: object) -> dict[str, Vec3]:
     return offsets
 
 
+def _safety(read: _Reader, raw: object) -> SafetyLimits:
+    """The `safety` section (every key optional; absent: SafetyLimits' defaults)."""
+    if raw is None:
+        return SafetyLimits()
+    raw_s = read.mapping(raw, "safety", _SAFETY_KEYS, _SAFETY_KEYS)
+    values: dict[str, Any] = {}
+    for key, value in raw_s.items():
+        if key == "require_watchdog":
+            if not isinstance(value, bool):
+                raise read.fail("safety.require_watchdog", value, "must be true or false")
+            values[key] = value
+        else:
+            values[key] = read.number(value, f"safety.{key}", positive=True)
+    return SafetyLimits(**values)
+
+
 def _parse(data: object, source: str) -> Geometry:
     read = _Reader(source)
     top = read.mapping(data, "", _TOP_KEYS, _TOP_OPTIONAL)
@@ -174,6 +206,8 @@ def _parse(data: object, source: str) -> Geometry:
         watchdog_config(thresholds)  # the combined margin's levels, by safety.WatchdogConfig's rules
     except ConfigError as error:
         raise read.fail("thresholds", raw_t, str(error)) from None
+
+    safety = _safety(read, top.get("safety"))
 
     workspace = None
     if top["workspace"] is not None:
@@ -200,7 +234,7 @@ def _parse(data: object, source: str) -> Geometry:
     try:
         return Geometry(L=L, L1=L1, L2=L2, psi=psi, center=center, thresholds=thresholds,
                         joint_limits=joint_limits, workspace=workspace, beta_range=beta_range,
-                        name=name)
+                        name=name, safety=safety)
     except ConfigError as error:  # cross-field checks of the core
         raise read.fail("<machine>", None, str(error)) from None
 
@@ -294,6 +328,11 @@ def dump_machine(geometry: Geometry, comment: str = "") -> str:
             lines.append(f"  {joint}: {{lower: {_num(axis.lower)}, upper: {_num(axis.upper)}, "
                          f"velocity: {_num(axis.velocity)}, acceleration: {_num(axis.acceleration)}, "
                          f"effort: {_num(axis.effort)}}}")
+    lines.append("safety:   # protective limits; read-only parameters of the nodes that apply them")
+    for key, comment in _SAFETY_COMMENTS.items():
+        value = getattr(g.safety, key)
+        entry = f"  {key}: {'true' if value is True else 'false' if value is False else _num(value)}"
+        lines.append(f"{entry:<37} # {comment}")
     return "\n".join(lines) + "\n"
 
 

@@ -28,9 +28,9 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from pkm_controller import controller_core, plant_core, plant_model, safety, topics, trajectory
+from pkm_controller import controller_core, plant_core, plant_model, topics, trajectory
 from pkm_controller.bag.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S
-from pkm_controller.kinematics import Thresholds
+from pkm_controller.kinematics import SafetyLimits, Thresholds
 
 ParameterValue = bool | int | float | str | tuple[str, ...] | tuple[float, ...]
 """A parameter's value as the tables hold it (arrays as tuples; a node gets lists)."""
@@ -202,6 +202,33 @@ MACHINE_THRESHOLDS = (
 """The thresholds of the combined margin that the controller and the watchdog both apply."""
 
 
+_SAFETY_DESCRIPTIONS = {
+    "command_timeout_s": "refuse a setpoint or trajectory whose header.stamp is older than this, s "
+                         "(a zero stamp is now)",
+    "require_watchdog": "halt when no watchdog margins arrive within watchdog_timeout_s",
+    "watchdog_timeout_s": "watchdog silence that halts motion, s",
+    "following_error_limit": "feedback vs the reference in force at the feedback's stamp, per joint, "
+                             "beyond which the controller faults, m: a backstop; the plant's own "
+                             "check is the primary one",
+    "feedback_timeout_s": "joint_states silence that holds the machine, s",
+    "watchdog_stale_timeout_s": "an input silent for longer than this is STALE (velocity scale 0), s",
+    "plant_command_timeout_s": "commands older than this bring the axes to a controlled stop, s",
+    "plant_following_error_limit": "following error that faults an axis, m",
+}
+
+
+def _safety_specs(*same_names: str, **renamed: str) -> tuple[ParameterSpec, ...]:
+    """Read-only parameters showing the machine file's protective limits (kinematics.SafetyLimits,
+    its `safety:` section): `same_names` are parameters named as their field, `renamed` maps a
+    parameter name to its field. No client changes them on a running machine (LinuxCNC's INI
+    limits, ros2_control's read-only parameters); the machine file is their one place."""
+    fields = {name: name for name in same_names} | renamed
+    return tuple(ParameterSpec(name, getattr(SafetyLimits, field),
+                               f"{_SAFETY_DESCRIPTIONS[field]} (the machine file's safety.{field}; "
+                               "read-only)", machine_field=f"safety.{field}")
+                 for name, field in fields.items())
+
+
 # --------------------------------------------------------------------------------------------
 # The nodes
 # --------------------------------------------------------------------------------------------
@@ -213,21 +240,8 @@ CONTROLLER = ParameterTable(topics.CONTROLLER_NODE, (
     MACHINE_FILE,
     ParameterSpec("control_rate_hz", MACHINE_RATE_HZ, "control rate, Hz", within(1.0, 5000.0, "Hz")),
     REALTIME_PRIORITY,
-    ParameterSpec("command_timeout_s", _CONTROLLER.command_timeout_s,
-                  "refuse a setpoint whose header.stamp is older than this, s (a zero stamp is now)",
-                  POSITIVE, settable=True),
-    ParameterSpec("require_watchdog", _CONTROLLER.require_watchdog,
-                  "halt when no watchdog margins arrive within watchdog_timeout_s", BOOL, settable=True),
-    ParameterSpec("watchdog_timeout_s", _CONTROLLER.watchdog_timeout_s,
-                  "watchdog silence that halts motion, s", POSITIVE, settable=True),
-    ParameterSpec("following_error_limit", _CONTROLLER.following_error_limit,
-                  "feedback vs the reference in force at the feedback's stamp, per joint, beyond which "
-                  "the controller faults, m: a backstop; the plant's own check is the primary one",
-                  POSITIVE, settable=True),
     ParameterSpec("arrival_feedback_tolerance", _CONTROLLER.arrival_feedback_tolerance,
                   "feedback within this of the reference: arrived, m", POSITIVE, settable=True),
-    ParameterSpec("feedback_timeout_s", _CONTROLLER.feedback_timeout_s,
-                  "joint_states silence that holds the machine, s", POSITIVE),
     ParameterSpec("start_enabled", _CONTROLLER.start_enabled, "enable motion at start", BOOL),
     ParameterSpec("max_feed", _LIMITER.max_feed, "maximum Cartesian feed, m/s", POSITIVE),
     ParameterSpec("default_feed", _LIMITER.default_feed, "feed when a setpoint gives 0, m/s", POSITIVE),
@@ -244,6 +258,8 @@ CONTROLLER = ParameterTable(topics.CONTROLLER_NODE, (
     ParameterSpec("lookahead_s", _CONTROLLER.lookahead_s,
                   "horizon of the own monitor's look-ahead pose at the reference's speed, s", POSITIVE),
     *MACHINE_THRESHOLDS,
+    *_safety_specs("command_timeout_s", "require_watchdog", "watchdog_timeout_s",
+                   "following_error_limit", "feedback_timeout_s"),
     DIAGNOSTIC_PERIOD,
 ))
 """pkm_controller (nodes/controller_node.py; config/controller.yaml)."""
@@ -254,13 +270,12 @@ WATCHDOG = ParameterTable(topics.WATCHDOG_NODE, (
                   "rate of the loop that takes and evaluates every sample (the control rate), Hz",
                   within(1.0, 5000.0, "Hz")),
     REALTIME_PRIORITY,
-    ParameterSpec("stale_timeout_s", safety.WatchdogConfig().stale_timeout_s,
-                  "an input silent for longer than this is STALE (velocity scale 0), s", POSITIVE),
     ParameterSpec("lookahead_s", 0.02,
                   "horizon of the look-ahead pose that tells approaching from leaving, s", POSITIVE),
     ParameterSpec("stale_publish_rate_hz", 50.0,
                   "rate of STALE_INPUT margins while an input is stale, Hz", POSITIVE),
     *MACHINE_THRESHOLDS,
+    *_safety_specs(stale_timeout_s="watchdog_stale_timeout_s"),
     DIAGNOSTIC_PERIOD,
 ))
 """pkm_watchdog (nodes/watchdog_node.py; config/watchdog.yaml)."""
@@ -277,13 +292,8 @@ PLANT = ParameterTable(topics.PLANT_NODE, (
                   "rate of the loop that steps the model and publishes joint_states and tool_pose, Hz "
                   "(<= plant_rate_hz; the model sub-steps at plant_rate_hz)", POSITIVE),
     REALTIME_PRIORITY,
-    ParameterSpec("command_timeout_s", 0.2,
-                  "commands older than this bring the axes to a controlled stop, s (0.2, not the "
-                  "model's 0.1: a loaded 2-core host deschedules a Python node for ~0.1 s)", POSITIVE),
-    ParameterSpec("following_error_limit", 0.03,
-                  "following error that faults an axis, m (30 mm, not the model's 5 mm: joints reach "
-                  "0.5 m/s in the demo, and 30 mm rides out ~60 ms scheduling stalls of a loaded "
-                  "2-core host there; 10 mm faulted a demo run)", POSITIVE),
+    *_safety_specs(command_timeout_s="plant_command_timeout_s",
+                   following_error_limit="plant_following_error_limit"),
     ParameterSpec("position_gain", _field_default(plant_model.AxisConfig, "position_gain"),
                   "position loop gain, 1/s", POSITIVE),
     ParameterSpec("drive_lag_s", _field_default(plant_model.AxisConfig, "drive_lag_s"),

@@ -32,6 +32,7 @@ from pkm_controller.kinematics import (
     JOINT_NAMES,
     Geometry,
     Margins,
+    SafetyLimits,
     Status,
     Thresholds,
     Vec3,
@@ -109,7 +110,7 @@ class WatchdogConfig:
     decelerate_threshold: float = 0.15
     halt_threshold: float = 0.03
     leaving_multiplier: float = 1.5
-    stale_timeout_s: float = 0.5
+    stale_timeout_s: float = SafetyLimits.watchdog_stale_timeout_s  # the machine file's default
     leaving_min_scale: float = 0.1
 
     def __post_init__(self) -> None:
