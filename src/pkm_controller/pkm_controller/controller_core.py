@@ -238,6 +238,7 @@ class ControllerCore:
         self.motion_mode = ControllerMode.HOLD
         self.halt_reason = ""  # why the scale is 0 this period ("" = not halted)
         self.refusals = 0
+        self.commands_received = 0  # setpoints and trajectories handed to update (none is lost)
         self.watchdog_scale = 1.0
         self.feedback_joints: Vec3 | None = None
         self.feedback_pose: Vec3 | None = None
@@ -289,6 +290,7 @@ class ControllerCore:
         """One control period at time now_ns (ns on the stamps' clock)."""
         self._events = []
         self._read_inputs(now_ns, inputs)
+        self.commands_received += len(inputs.commands)
         if self.limiter is None and not self._start(now_ns):
             for command in inputs.commands:
                 self._events.append(Event("warning", f"{command.kind.value} ignored: no joint feedback yet"))

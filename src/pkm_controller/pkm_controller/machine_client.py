@@ -41,6 +41,8 @@ class MachineClient:
     message (and a bounded history) under a lock."""
 
     ALL_STREAMS = ("state", "commanded", "measured", "joints", "command", "pose")
+    MATCH_CHECK_PERIOD_S = 0.1
+    """How long an "every subscriber matched" answer is trusted before the graph is asked again (s)."""
 
     def __init__(self, name: str = "pkm_client", history: int = 20000,
                  streams: Sequence[str] = ALL_STREAMS, aggregated: bool = False) -> None:
@@ -68,6 +70,7 @@ class MachineClient:
         self.diagnostics: dict[str, Any] = {}
         self.aggregated: dict[str, Any] = {}  # the newest /diagnostics_agg array, by status name
         self._listeners: list[Callable[[str, Any], None]] = []
+        self._matched_at: dict[str, float] = {}  # topic -> monotonic time of the last full match
         stream = conversions.qos_profile(topics.STREAM_QOS)
         command = conversions.qos_profile(topics.COMMAND_QOS)
         self.setpoint_pub = self.node.create_publisher(ToolSetpoint, topics.TOOL_SETPOINT.name, command)
@@ -169,7 +172,13 @@ class MachineClient:
         return bool(matched > 0 and matched >= self.node.count_subscribers(topic))
 
     def _wait_matched(self, publisher: Any, topic: str, timeout_s: float = 2.0) -> None:
-        self.wait_for(lambda: self._all_matched(publisher, topic), timeout_s, interval_s=0.005)
+        # A graph query per command costs ~1 ms on a loaded host, which made a burst of 10 000
+        # setpoints take 27 s: a positive answer holds for MATCH_CHECK_PERIOD_S.
+        now = time.monotonic()
+        if now - self._matched_at.get(topic, -math.inf) < self.MATCH_CHECK_PERIOD_S:
+            return
+        if self.wait_for(lambda: self._all_matched(publisher, topic), timeout_s, interval_s=0.005):
+            self._matched_at[topic] = time.monotonic()
 
     def now(self) -> Any:
         return self.node.get_clock().now().to_msg()

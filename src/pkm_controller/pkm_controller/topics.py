@@ -25,8 +25,11 @@ class QosSpec:
 
 
 # Commands must not be dropped, and a late joiner must not act on an old one: reliable, volatile.
-# Depth 100: a streamed setpoint source at 50-100 Hz survives a 1 s stall of a subscriber.
-COMMAND_QOS = QosSpec(True, 100, False, "commands: none may be lost, none replayed to late joiners")
+# Depth 10 000, on the clients' writers as on the readers: a reliable writer forgets what a slow
+# reader has not acknowledged once its history is full, and with depth 100 a burst of 10 000
+# setpoints reached the recorder as 7 577 and 8 740 (issue 9); a streamed setpoint source at
+# 100 Hz survives a 100 s stall. Memory is taken per sample held, not per slot.
+COMMAND_QOS = QosSpec(True, 10000, False, "commands: none may be lost, none replayed to late joiners")
 # High-rate streams (500 Hz to 1 kHz): reliable so that the recorder gets every sample. A reliable
 # writer drops what a stalled reader has not acknowledged once its history is full; stalls of
 # 0.2-0.4 s were measured on a loaded 2-core machine, so keep 1 s of history at 1 kHz.

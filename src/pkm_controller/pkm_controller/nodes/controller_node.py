@@ -207,6 +207,7 @@ class ControllerNode(PkmNode):
             status.summary(diagnostics.WARN, f"last command refused: {core.command_reason}")
         else:
             status.summary(diagnostics.OK, "last command accepted")
+        status.add("commands received [-]", core.commands_received)
         status.add("refusals [-]", core.refusals)
         status.add("command_timeout [s]", self.config.command_timeout_s)
 

@@ -1,0 +1,55 @@
+"""No command is lost (issue 9): a burst of setpoints from one client reaches the controller and
+the bag, every one of them, with the recorder on (`./pkm up` as a user runs it)."""
+
+from __future__ import annotations
+
+import signal
+import sys
+
+import pytest
+
+from conftest import wait_for
+from pkm_controller import conversions, topics
+from pkm_controller.machine import load_machine
+from ros_client import MachineClient
+from test_recorder_support import decode_bag
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up"]
+BURST = 10_000  # the issue's burst: 7 577 and 8 740 of 10 000 were recorded before
+
+
+def _diagnostic_value(client: MachineClient, name: str, key: str) -> str | None:
+    status = client.diagnostic(name)
+    if status is None:
+        return None
+    return next((kv.value for kv in status.values if kv.key == key), None)
+
+
+def test_a_burst_of_setpoints_reaches_the_controller_and_the_bag(spawn, tmp_path):
+    bag = tmp_path / "burst.mcap"
+    up = spawn([*UP, "--bag", str(bag)], timeout_s=240, name="up_burst")
+    assert wait_for(lambda: "machine up" in up.output() or not up.running(), 60.0), up.output()
+    centre = load_machine(None).workspace.center
+    with MachineClient("burst_client", streams=("state",)) as client:
+        assert client.wait_ready(30.0, keys=("state",))
+        # The recorder too has matched: the client waits for every subscriber the graph knows of.
+        assert client.node.count_subscribers(topics.TOOL_SETPOINT.name) >= 2
+        stamps = [client.send_setpoint(centre[0] + 1e-6 * (i % 100), centre[1], 0.0, feed=0.05)
+                  for i in range(BURST)]
+        assert len({conversions.time_to_ns(s) for s in stamps}) == BURST  # each one distinct
+        assert client.wait_for(lambda: client.get("state") is not None and conversions.same_stamp(
+            client.get("state").last_command_stamp, stamps[-1]), 60.0)
+        # The controller counted every command it was handed (diagnostics at 1 Hz).
+        command_status = f"{topics.CONTROLLER_NODE}: command"
+        assert client.wait_for(lambda: _diagnostic_value(client, command_status, "commands received [-]")
+                               == str(BURST), 10.0), client.diagnostic(command_status)
+    up.send_signal(signal.SIGINT)
+    up.popen.wait(60)
+    assert up.popen.returncode == 0, up.output()[-2000:]
+    setpoints = decode_bag(bag)[topics.TOOL_SETPOINT.name]
+    assert len(setpoints) == BURST
+    recorded = sorted(m["header"]["stamp"]["sec"] * 10**9 + m["header"]["stamp"]["nanosec"]
+                      for _, _, m in setpoints)
+    assert recorded == sorted(conversions.time_to_ns(s) for s in stamps)
