@@ -29,7 +29,7 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "src" / "pkm_controller" / "config"
 PACKAGE = REPO / "src" / "pkm_controller" / "pkm_controller"
 YAML_TABLES = {"controller.yaml": parameters.CONTROLLER, "watchdog.yaml": parameters.WATCHDOG,
-               "plant.yaml": parameters.PLANT}
+               "plant.yaml": parameters.PLANT, "scene.yaml": parameters.SCENE}
 THRESHOLDS = ("decelerate_threshold", "halt_threshold", "leaving_multiplier")
 
 

@@ -29,6 +29,7 @@ setup(
             "plant = pkm_controller.nodes.plant_node:main",
             "recorder = pkm_controller.nodes.recorder_node:main",
             "aggregator = pkm_controller.nodes.aggregator_node:main",
+            "scene = pkm_controller.nodes.scene_node:main",
         ],
     },
 )

@@ -34,3 +34,9 @@ analyzers:
       startswith: [ 'pkm_diagnostic_aggregator:' ]
       remove_prefix: [ 'pkm_diagnostic_aggregator' ]
       timeout: 5.0
+    scene:
+      type: diagnostic_aggregator/GenericAnalyzer
+      path: Scene
+      startswith: [ 'pkm_scene:' ]
+      remove_prefix: [ 'pkm_scene' ]   # no `expected`: a machine started without the scene (--only) is not missing a part
+      timeout: 5.0

@@ -16,13 +16,15 @@ from typing import SupportsInt
 
 from builtin_interfaces.msg import Duration as DurationMsg
 from builtin_interfaces.msg import Time as TimeMsg
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import Point, PoseStamped, TransformStamped
 from pkm_interfaces.msg import ControllerState, SingularityMargins, ToolSetpoint, ToolTrajectory, ToolWaypoint
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
 
-from pkm_controller import cdr, controller_core, topics
+from pkm_controller import cdr, controller_core, scene, topics
 from pkm_controller.bag.qos import QosProfileData
 from pkm_controller.kinematics import Margins, Thresholds, Vec3
 from pkm_controller.safety import WatchdogConfig
@@ -145,8 +147,12 @@ def pose_stamped(pose: Vec3, psi: float, stamp: TimeMsg, frame_id: str = topics.
 def pose_from_pose_stamped(msg: PoseStamped, psi: float) -> Vec3:
     """Inverse of pose_stamped: (x, y, beta) with beta the signed angle about j (rad)."""
     q = msg.pose.orientation
-    along_j = q.x * math.cos(psi) + q.y * math.sin(psi)
-    return (float(msg.pose.position.x), float(msg.pose.position.y), 2.0 * math.atan2(along_j, q.w))
+    return (float(msg.pose.position.x), float(msg.pose.position.y), _beta_of_quaternion(q.x, q.y, q.w, psi))
+
+
+def _beta_of_quaternion(qx: float, qy: float, qw: float, psi: float) -> float:
+    """The signed angle (rad) about j = (cos psi, sin psi, 0) of pose_stamped's quaternion."""
+    return 2.0 * math.atan2(qx * math.cos(psi) + qy * math.sin(psi), qw)
 
 
 # --- joint space ------------------------------------------------------------------------------
@@ -433,3 +439,71 @@ class MarginsEncoder:
             report.stamp_ns, x=float(pose[0]), y=float(pose[1]), beta=float(pose[2]),
             margin=float(report.margin), binding=report.binding, velocity_scale=float(report.velocity_scale),
             status=int(report.status), reason=report.reason, **values, **self._limits)
+
+
+# --- the 3D scene -----------------------------------------------------------------------------
+
+def _color(rgba: scene.Rgba) -> ColorRGBA:
+    return ColorRGBA(r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]), a=float(rgba[3]))
+
+
+def scene_marker(spec: scene.MarkerSpec, stamp: TimeMsg, frame_id: str = topics.BASE_FRAME) -> Marker:
+    """visualization_msgs/Marker of a scene.MarkerSpec (ADD, identity orientation, lifetime 0 =
+    until replaced: every message carries the whole scene, so a marker is always replaced)."""
+    msg = Marker()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.ns = spec.namespace
+    msg.id = int(spec.marker_id)
+    msg.type = int(spec.kind)
+    msg.action = Marker.ADD
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in spec.position)
+    msg.pose.orientation.w = 1.0
+    msg.scale.x, msg.scale.y, msg.scale.z = (float(v) for v in spec.scale)
+    msg.color = _color(spec.color)
+    msg.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in spec.points]
+    msg.colors = [_color(c) for c in spec.colors]
+    msg.text = spec.text
+    return msg
+
+
+def scene_marker_array(specs: Sequence[scene.MarkerSpec], stamp: TimeMsg,
+                       frame_id: str = topics.BASE_FRAME) -> MarkerArray:
+    """visualization_msgs/MarkerArray of scene markers, all in frame_id (pkm_base), one stamp."""
+    return MarkerArray(markers=[scene_marker(spec, stamp, frame_id) for spec in specs])
+
+
+def tool_transform(pose: cdr.PoseStampedData, child_frame_id: str = topics.TOOL_FRAME) -> TransformStamped:
+    """geometry_msgs/TransformStamped pkm_base -> tool of a measured tool pose: the pose's stamp,
+    frame, position (m) and quaternion, unchanged (so the transform is /pkm/tool_pose exactly)."""
+    msg = TransformStamped()
+    msg.header.stamp = ns_to_time(pose.stamp_ns)
+    msg.header.frame_id = pose.frame_id
+    msg.child_frame_id = child_frame_id
+    t = msg.transform.translation
+    t.x, t.y, t.z = (float(v) for v in pose.position)
+    q = msg.transform.rotation
+    q.x, q.y, q.z, q.w = (float(v) for v in pose.orientation)
+    return msg
+
+
+def tool_pose_from_cdr(data: bytes, psi: float) -> tuple[cdr.PoseStampedData, Vec3] | None:
+    """(the decoded PoseStamped, (x, y, beta) with beta the signed angle about j = (cos psi,
+    sin psi, 0), rad) of a /pkm/tool_pose CDR; None when garbled or not finite."""
+    try:
+        msg = cdr.decode_pose_stamped(data)
+    except cdr.CdrError:
+        return None
+    qx, qy, _qz, qw = msg.orientation
+    pose = (float(msg.position[0]), float(msg.position[1]), _beta_of_quaternion(qx, qy, qw, psi))
+    if not all(math.isfinite(v) for v in pose):
+        return None
+    return msg, pose
+
+
+def margin_from_cdr(data: bytes) -> float | None:
+    """The combined margin (dimensionless) of a SingularityMargins CDR; None when garbled."""
+    try:
+        return float(cdr.decode_singularity_margins(data).margin)
+    except cdr.CdrError:
+        return None

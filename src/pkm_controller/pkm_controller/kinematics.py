@@ -847,3 +847,58 @@ def margins_vec(geometry: Geometry, x: npt.ArrayLike, y: npt.ArrayLike,
                 beta: npt.ArrayLike) -> MarginArrays:
     """All margins (dimensionless) over broadcast arrays of poses; NaN where unreachable."""
     return inverse_kinematics_vec(geometry, x, y, beta).margins
+
+
+# --------------------------------------------------------------------------------------------
+# The points of the legs (for drawing the machine)
+# --------------------------------------------------------------------------------------------
+
+Point3 = tuple[float, float, float]
+"""A point or a direction in pkm_base (m, or dimensionless for a unit vector)."""
+
+
+@dataclass(frozen=True, slots=True)
+class LegPoints:
+    """The joints of the three legs at one configuration, in pkm_base (m), as the spec places
+    them: A1 = (rho1, 0, 0), A2 = (0, rho2, 0) (the sliders of the PPa legs, whose parallelograms
+    end at B1 = B2 = P); G = C - L1 n (the foot of leg 3's guide), A3 = G + rho3 z (its slider),
+    B3 = P - L1 (cos(beta) n + sin(beta) z) (its joint on the tool body); P = (x, y, 0), the tool
+    centre point. axis_j, axis_n: the unit vectors j = (cos psi, sin psi, 0) and n = z x j;
+    tool_z: z turned by beta about j (the tool body's z axis, unit)."""
+
+    a1: Point3
+    a2: Point3
+    a3: Point3
+    b3: Point3
+    p: Point3
+    g: Point3
+    axis_j: Point3
+    axis_n: Point3
+    tool_z: Point3
+
+
+def guide_foot(geometry: Geometry) -> Point3:
+    """G = C - L1 n (m): the point of leg 3's guide (the line along e3 on which A3 slides) at
+    rho3 = 0; A3 = G + rho3 z."""
+    cos_psi, sin_psi = math.cos(geometry.psi), math.sin(geometry.psi)
+    return (geometry.center[0] + geometry.L1 * sin_psi, geometry.center[1] - geometry.L1 * cos_psi, 0.0)
+
+
+def leg_points(geometry: Geometry, joints: Vec3, pose: Vec3) -> LegPoints:
+    """The legs' joints (m, pkm_base) of the joint vector (rho1, rho2, rho3) (m) and the tool pose
+    (x, y, beta) (m, m, rad), by the spec's placement (see LegPoints). The sliders come from the
+    joints and P, B3 from the pose; for a consistent pair (the pose the direct kinematics gives for
+    the joints, or the joints the inverse kinematics gives for the pose) |P - A1| = |P - A2| = L,
+    |B3 - A3| = L2 and |P - B3| = L1. Pure geometry: never raises, no reachability check."""
+    rho1, rho2, rho3 = joints
+    x, y, beta = pose
+    cos_psi, sin_psi = math.cos(geometry.psi), math.sin(geometry.psi)
+    n = (-sin_psi, cos_psi, 0.0)
+    g = guide_foot(geometry)
+    cos_b, sin_b = math.cos(beta), math.sin(beta)
+    L1 = geometry.L1
+    b3 = (x - L1 * cos_b * n[0], y - L1 * cos_b * n[1], -L1 * sin_b)
+    # R_j(beta) z = cos(beta) z + sin(beta) (j x z) = cos(beta) z - sin(beta) n.
+    tool_z = (-sin_b * n[0], -sin_b * n[1], cos_b)
+    return LegPoints(a1=(rho1, 0.0, 0.0), a2=(0.0, rho2, 0.0), a3=(g[0], g[1], rho3), b3=b3,
+                     p=(x, y, 0.0), g=g, axis_j=(cos_psi, sin_psi, 0.0), axis_n=n, tool_z=tool_z)

@@ -44,13 +44,13 @@ from pkm_controller.conversions import qos_profile
 PACKAGE_DIR = Path(__file__).resolve().parent
 CONFIG_DIR = PACKAGE_DIR.parent / "config"
 
-NODES = ("controller", "watchdog", "plant", "aggregator", "recorder")
+NODES = ("controller", "watchdog", "plant", "aggregator", "scene", "recorder")
 NODE_NAMES = {"controller": topics.CONTROLLER_NODE, "watchdog": topics.WATCHDOG_NODE,
               "plant": topics.PLANT_NODE, "aggregator": topics.AGGREGATOR_NODE,
-              "recorder": topics.RECORDER_NODE}
+              "scene": topics.SCENE_NODE, "recorder": topics.RECORDER_NODE}
 NODE_MODULES = {name: f"pkm_controller.nodes.{name}_node" for name in NODES}
 # Stop order: commands first (the plant stops the axes on its own), the recorder last.
-STOP_ORDER = ("controller", "watchdog", "plant", "machine", "aggregator", "recorder")
+STOP_ORDER = ("controller", "watchdog", "plant", "machine", "aggregator", "scene", "recorder")
 
 
 @dataclass
@@ -188,6 +188,9 @@ class Launcher:
         if "aggregator" in selected:
             self._spawn("aggregator", [python, "-m", NODE_MODULES["aggregator"],
                                        *ros_args("aggregator", self.options)], (NODE_NAMES["aggregator"],))
+        if "scene" in selected:
+            self._spawn("scene", [python, "-m", NODE_MODULES["scene"], *ros_args("scene", self.options)],
+                        (NODE_NAMES["scene"],))
         if "recorder" in selected:
             self._spawn("recorder", [python, "-u", "-m", NODE_MODULES["recorder"],
                                      *ros_args("recorder", self.options)], (NODE_NAMES["recorder"],))

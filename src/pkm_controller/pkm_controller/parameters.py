@@ -28,7 +28,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from pkm_controller import controller_core, plant_core, plant_model, safety, topics, trajectory
+from pkm_controller import controller_core, plant_core, plant_model, safety, scene, topics, trajectory
 from pkm_controller.bag.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S
 from pkm_controller.kinematics import Thresholds
 
@@ -366,5 +366,25 @@ AGGREGATOR = ParameterTable(topics.AGGREGATOR_NODE, (
 ))
 """pkm_diagnostic_aggregator (nodes/aggregator_node.py; it reads config/aggregator.yaml itself)."""
 
-TABLES = (CONTROLLER, WATCHDOG, PLANT, RECORDER, PLAYER, AGGREGATOR)
+_SCENE = scene.SceneConfig()
+
+SCENE = ParameterTable(topics.SCENE_NODE, (
+    MACHINE_FILE,
+    ParameterSpec("publish_rate_hz", 20.0,
+                  "rate of /pkm/scene and /pkm/tool_transform, Hz (a viewer's rate, normal scheduling; "
+                  "each period takes only the newest joint state, pose and margins)",
+                  within(1.0, 60.0, "Hz")),
+    ParameterSpec("path_rate_hz", 2.0,
+                  "rate of /pkm/scene/path (the whole path travelled each time), Hz",
+                  within(0.1, 30.0, "Hz")),
+    ParameterSpec("path_max_points", _SCENE.path_max_points,
+                  "points of the path travelled kept (the oldest go first)", integer_within(2, 100_000)),
+    ParameterSpec("path_min_spacing_m", _SCENE.path_min_spacing_m,
+                  "a path point is kept when this far (x-y) from the last one or when its margin band "
+                  "changes, m", POSITIVE),
+    DIAGNOSTIC_PERIOD,
+))
+"""pkm_scene (nodes/scene_node.py; config/scene.yaml)."""
+
+TABLES = (CONTROLLER, WATCHDOG, PLANT, RECORDER, PLAYER, AGGREGATOR, SCENE)
 """Every node's table."""

@@ -14,6 +14,9 @@ from pkm_controller.kinematics import JOINT_NAMES as JOINT_NAMES  # the joint na
 
 BASE_FRAME = "pkm_base"
 """Frame of tool setpoints and poses: origin at the isotropic point S, x = e1, y = e2, z = e3."""
+TOOL_FRAME = "tool"
+"""Frame of the tool body: origin at the tool centre point P, turned by beta about j
+(`/pkm/tool_transform`, pkm_base -> tool)."""
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,11 @@ DIAGNOSTIC_UPDATER_QOS = QosSpec(True, 1, False,
 # rclpy's /rosout publisher is reliable + transient local (depth 1000); a volatile reliable
 # subscriber is compatible with it.
 ROSOUT_QOS = QosSpec(True, 1000, False, "compatible with rclpy's transient-local /rosout")
+# The 3D scene (20 Hz machine, 2 Hz path): reliable so that the recorder gets every scene, depth 30
+# = over 1 s of the faster stream (the stalls above); volatile, because every message is the whole
+# scene, so a late viewer has it within one period (and a transient-local writer would replay old
+# scenes to the recorder).
+SCENE_QOS = QosSpec(True, 30, False, "viewer stream at 2-30 Hz: recorded losslessly, 1 s of slack")
 
 
 @dataclass(frozen=True)
@@ -75,10 +83,17 @@ DIAGNOSTICS_AGG = TopicSpec("/diagnostics_agg", "diagnostic_msgs/msg/DiagnosticA
 DIAGNOSTICS_TOPLEVEL = TopicSpec("/diagnostics_toplevel_state", "diagnostic_msgs/msg/DiagnosticStatus",
                                  DIAGNOSTIC_UPDATER_QOS, "the worst level of /diagnostics_agg, 1 Hz")
 ROSOUT = TopicSpec("/rosout", "rcl_interfaces/msg/Log", ROSOUT_QOS, "log messages of every node")
+SCENE = TopicSpec("/pkm/scene", "visualization_msgs/msg/MarkerArray", SCENE_QOS,
+                  "3D scene of the machine in pkm_base: legs, tool, axis j, base frame, workspace square")
+SCENE_PATH = TopicSpec("/pkm/scene/path", "visualization_msgs/msg/MarkerArray", SCENE_QOS,
+                       "3D scene: the path travelled, coloured by the measured combined margin")
+TOOL_TRANSFORM = TopicSpec("/pkm/tool_transform", "geometry_msgs/msg/TransformStamped", SCENE_QOS,
+                           "transform pkm_base -> tool of the measured tool pose (for 3D viewers)")
 
 MACHINE_TOPICS: tuple[TopicSpec, ...] = (
     TOOL_SETPOINT, TOOL_TRAJECTORY, JOINT_COMMANDS, CONTROLLER_STATE, JOINT_STATES, TOOL_POSE,
     MARGINS_COMMANDED, MARGINS_MEASURED, DIAGNOSTICS, DIAGNOSTICS_AGG, DIAGNOSTICS_TOPLEVEL, ROSOUT,
+    SCENE, SCENE_PATH, TOOL_TRANSFORM,
 )
 """Every topic of the machine; the recorder records all of them."""
 
@@ -94,3 +109,4 @@ WATCHDOG_NODE = "pkm_watchdog"
 PLANT_NODE = "pkm_plant"
 RECORDER_NODE = "pkm_recorder"
 AGGREGATOR_NODE = "pkm_diagnostic_aggregator"
+SCENE_NODE = "pkm_scene"

@@ -10,13 +10,14 @@ import time
 from pkm_controller.cli.api.arguments import control_rate_hz
 from pkm_controller.cli.verb import Verb
 
-NODE_CHOICES = ("controller", "watchdog", "plant", "aggregator", "recorder")
+NODE_CHOICES = ("controller", "watchdog", "plant", "aggregator", "scene", "recorder")
 """The nodes `--only` can name (the launcher's node names)."""
 
 
 class UpVerb(Verb):
     name = "up"
-    help = "bring up the simulated machine (controller, watchdog, plant, aggregator, recorder) until Ctrl-C"
+    help = ("bring up the simulated machine (controller, watchdog, plant, aggregator, 3D scene, recorder) "
+            "until Ctrl-C")
 
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--machine", default="", help="machine YAML file (default: config/machine.yaml)")
