@@ -46,7 +46,7 @@ def test_up_then_sigint_stops_everything_and_finalises_the_bag(spawn, tmp_path: 
     up = spawn([*UP, "--run-name", "uptest", "--bag", str(bag)], timeout_s=90, name="up")
     assert wait_for(lambda: "machine up" in up.output() or not up.running(), 45.0), up.output()
     pids = _pids(up.output())
-    assert set(pids) == {"controller", "watchdog", "plant", "aggregator", "recorder"}, up.output()
+    assert set(pids) == {"controller", "watchdog", "plant", "aggregator", "scene", "recorder"}, up.output()
     assert all(_alive(pid) for pid in pids.values())
     with MachineClient("launcher_test_client") as client:
         assert client.wait_ready(15.0)

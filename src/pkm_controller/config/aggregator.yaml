@@ -28,15 +28,9 @@ analyzers:
       remove_prefix: [ 'pkm_plant' ]
       expected: [ 'pkm_plant: axes', 'pkm_plant: servo loop' ]
       timeout: 5.0
-    aggregator:
+    aggregator:                   # the observers' side: the aggregator and the 3D scene (pkm_scene)
       type: diagnostic_aggregator/GenericAnalyzer
       path: Diagnostics
-      startswith: [ 'pkm_diagnostic_aggregator:' ]
-      remove_prefix: [ 'pkm_diagnostic_aggregator' ]
-      timeout: 5.0
-    scene:
-      type: diagnostic_aggregator/GenericAnalyzer
-      path: Scene
-      startswith: [ 'pkm_scene:' ]
-      remove_prefix: [ 'pkm_scene' ]   # no `expected`: a machine started without the scene (--only) is not missing a part
+      startswith: [ 'pkm_diagnostic_aggregator:', 'pkm_scene:' ]
+      remove_prefix: [ 'pkm_diagnostic_aggregator', 'pkm_scene' ]   # -> /PKM/Diagnostics/scene
       timeout: 5.0
