@@ -65,7 +65,7 @@ def test_scene_is_published_live_and_recorded(spawn, tmp_path: Path):
     assert "started scene" in up.output()
     with MachineClient("scene_test_client", streams=("state", "pose")) as client:
         listener = SceneListener(client)
-        assert client.wait_ready(20.0)
+        assert client.wait_ready(20.0, keys=("state", "pose"))
         assert wait_for(lambda: listener.count(topics.SCENE.name) > 0, 15.0)
         result = client.move(*goal, feed=0.1, timeout_s=40.0)
         assert result.outcome == "arrived", result
