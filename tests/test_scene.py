@@ -234,6 +234,9 @@ def test_path_is_decimated_and_bounded():
 
 def test_path_marker_colours_each_point_by_its_band():
     model = scene.SceneModel(GEOMETRY, scene.SceneConfig(path_max_points=100, path_min_spacing_m=0.001))
+    model.update(0.0, None, (0.0, 0.0, 0.0), None)
+    assert len(model.path) == 1 and model.path_marker().points == ()  # a strip needs two points
+    model.path.clear()
     t = GEOMETRY.thresholds
     margins = [0.9, 0.9, 0.5 * (t.decelerate_threshold + t.halt_threshold), t.halt_threshold]
     for i, margin in enumerate(margins):

@@ -230,8 +230,9 @@ class SceneModel:
         return self._static + moving + (self._label(),)
 
     def path_marker(self) -> MarkerSpec:
-        """The path travelled (LINE_STRIP at z = 0), one colour per point by its margin band."""
-        points = self.path.points()
+        """The path travelled (LINE_STRIP at z = 0), one colour per point by its margin band; no
+        points until there are two (a line strip needs two)."""
+        points = self.path.points() if len(self.path) >= 2 else ()
         return MarkerSpec(NS_PATH, 0, MarkerKind.LINE_STRIP, BAND_COLOURS[MarginBand.UNKNOWN],
                           (self.config.path_width_m, 0.0, 0.0),
                           points=tuple((x, y, 0.0) for x, y, _ in points),
