@@ -104,8 +104,9 @@ class SceneNode(PkmNode):
         now = time.monotonic()
         status.summary(diagnostics.OK, f"publishing at {self.publish_rate_hz:g} Hz")
         if self.last_joints_s is None or now - self.last_joints_s > INPUT_SILENCE_WARN_S:
-            status.merge_summary(diagnostics.WARN, "no joint states: the scene is not moving "
-                                                   "(is pkm_plant running?)")
+            status.merge_summary(diagnostics.WARN,
+                                 f"no valid joint states for over {INPUT_SILENCE_WARN_S:g} s: the scene "
+                                 "shows the last known pose (is pkm_plant running, is its feedback lost?)")
         status.add("scenes published [-]", self.published)
         status.add("path points [-]", len(self.model.path))
         status.add("margin band", self.model.band.value)
