@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import SupportsInt
+from typing import TYPE_CHECKING, Any, SupportsInt
 
 from builtin_interfaces.msg import Duration as DurationMsg
 from builtin_interfaces.msg import Time as TimeMsg
@@ -20,15 +20,16 @@ from geometry_msgs.msg import Point, PoseStamped, TransformStamped
 from pkm_interfaces.msg import ControllerState, SingularityMargins, ToolSetpoint, ToolTrajectory, ToolWaypoint
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-from visualization_msgs.msg import Marker, MarkerArray
 
 from pkm_controller import cdr, controller_core, scene, topics
 from pkm_controller.bag.qos import QosProfileData
 from pkm_controller.kinematics import Margins, Thresholds, Vec3
 from pkm_controller.safety import WatchdogConfig
 from pkm_controller.watchdog_core import MarginReport
+
+if TYPE_CHECKING:  # imported where used: only the scene node needs them, the machine nodes load less
+    from visualization_msgs.msg import Marker, MarkerArray
 
 CONTROL_INPUT_QOS = topics.QosSpec(
     True, 5, False,
@@ -443,13 +444,16 @@ class MarginsEncoder:
 
 # --- the 3D scene -----------------------------------------------------------------------------
 
-def _color(rgba: scene.Rgba) -> ColorRGBA:
-    return ColorRGBA(r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]), a=float(rgba[3]))
+def _color(color_class: Any, rgba: scene.Rgba) -> Any:
+    return color_class(r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]), a=float(rgba[3]))
 
 
 def scene_marker(spec: scene.MarkerSpec, stamp: TimeMsg, frame_id: str = topics.BASE_FRAME) -> Marker:
     """visualization_msgs/Marker of a scene.MarkerSpec (ADD, identity orientation, lifetime 0 =
     until replaced: every message carries the whole scene, so a marker is always replaced)."""
+    from std_msgs.msg import ColorRGBA
+    from visualization_msgs.msg import Marker
+
     msg = Marker()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
@@ -460,9 +464,9 @@ def scene_marker(spec: scene.MarkerSpec, stamp: TimeMsg, frame_id: str = topics.
     msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in spec.position)
     msg.pose.orientation.w = 1.0
     msg.scale.x, msg.scale.y, msg.scale.z = (float(v) for v in spec.scale)
-    msg.color = _color(spec.color)
+    msg.color = _color(ColorRGBA, spec.color)
     msg.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in spec.points]
-    msg.colors = [_color(c) for c in spec.colors]
+    msg.colors = [_color(ColorRGBA, c) for c in spec.colors]
     msg.text = spec.text
     return msg
 
@@ -470,6 +474,8 @@ def scene_marker(spec: scene.MarkerSpec, stamp: TimeMsg, frame_id: str = topics.
 def scene_marker_array(specs: Sequence[scene.MarkerSpec], stamp: TimeMsg,
                        frame_id: str = topics.BASE_FRAME) -> MarkerArray:
     """visualization_msgs/MarkerArray of scene markers, all in frame_id (pkm_base), one stamp."""
+    from visualization_msgs.msg import MarkerArray
+
     return MarkerArray(markers=[scene_marker(spec, stamp, frame_id) for spec in specs])
 
 
