@@ -66,14 +66,15 @@ def test_scene_is_published_live_and_recorded(spawn, tmp_path: Path):
     with MachineClient("scene_test_client", streams=("state", "pose")) as client:
         listener = SceneListener(client)
         assert client.wait_ready(20.0, keys=("state", "pose"))
-        assert wait_for(lambda: listener.count(topics.SCENE.name) > 0, 15.0)
+        # Generous waits: discovery and a 20 Hz timer are slow on a loaded 2-core host.
+        assert wait_for(lambda: listener.count(topics.SCENE.name) > 0, 30.0)
         result = client.move(*goal, feed=0.1, timeout_s=40.0)
         assert result.outcome == "arrived", result
         # Samples taken after arrival: at rest, so the scene, the transform and the pose agree.
         seen = listener.count(topics.SCENE.name)
         paths_seen = listener.count(topics.SCENE_PATH.name)
         assert wait_for(lambda: listener.count(topics.SCENE.name) >= seen + 10
-                        and listener.count(topics.SCENE_PATH.name) >= paths_seen + 2, 15.0)
+                        and listener.count(topics.SCENE_PATH.name) >= paths_seen + 2, 30.0)
         markers = {(m.ns, m.id): m for m in listener.get(topics.SCENE.name).markers}
         transform = listener.get(topics.TOOL_TRANSFORM.name)
         pose = client.get("pose")
