@@ -84,8 +84,8 @@ def test_single_process_machine_moves_and_stops_cleanly(spawn):
     up = spawn([*UP, "--single-process", "--no-record"], timeout_s=90, name="up-single")
     assert wait_for(lambda: "machine up" in up.output() or not up.running(), 45.0), up.output()
     pids = _pids(up.output())
-    # Controller, watchdog and plant in one process; the aggregator keeps its own.
-    assert set(pids) == {"machine", "aggregator"}, up.output()
+    # Controller, watchdog and plant in one process; the aggregator and the scene keep their own.
+    assert set(pids) == {"machine", "aggregator", "scene"}, up.output()
     ws = load_machine(None).workspace
     with MachineClient("single_process_client") as client:
         assert client.wait_ready(15.0)
@@ -94,7 +94,7 @@ def test_single_process_machine_moves_and_stops_cleanly(spawn):
     up.send_signal(signal.SIGINT)
     up.popen.wait(40)
     assert up.popen.returncode == 0, up.output()
-    assert not _alive(pids["machine"]) and not _alive(pids["aggregator"])
+    assert not [name for name, pid in pids.items() if _alive(pid)]
 
 
 def test_rate_sets_the_period_of_the_whole_machine(spawn):
