@@ -14,6 +14,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config/foxglove", glob("config/foxglove/*.json")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -29,6 +30,7 @@ setup(
             "plant = pkm_controller.nodes.plant_node:main",
             "recorder = pkm_controller.nodes.recorder_node:main",
             "aggregator = pkm_controller.nodes.aggregator_node:main",
+            "scene = pkm_controller.nodes.scene_node:main",
         ],
     },
 )

@@ -28,9 +28,9 @@ analyzers:
       remove_prefix: [ 'pkm_plant' ]
       expected: [ 'pkm_plant: axes', 'pkm_plant: servo loop' ]
       timeout: 5.0
-    aggregator:
+    aggregator:                   # the observers' side: the aggregator, the 3D scene, the live view
       type: diagnostic_aggregator/GenericAnalyzer
       path: Diagnostics
-      startswith: [ 'pkm_diagnostic_aggregator:', 'pkm_foxglove:' ]   # the live view, when it runs
-      remove_prefix: [ 'pkm_diagnostic_aggregator', 'pkm_foxglove' ]  # -> /PKM/Diagnostics/live view
+      startswith: [ 'pkm_diagnostic_aggregator:', 'pkm_scene:', 'pkm_foxglove:' ]   # the live view, when it runs
+      remove_prefix: [ 'pkm_diagnostic_aggregator', 'pkm_scene', 'pkm_foxglove' ]  # -> /PKM/Diagnostics/scene, /live view
       timeout: 5.0

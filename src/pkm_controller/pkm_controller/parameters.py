@@ -28,7 +28,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from pkm_controller import controller_core, live_view, plant_core, plant_model, topics, trajectory
+from pkm_controller import controller_core, live_view, plant_core, plant_model, scene, topics, trajectory
 from pkm_controller.bag.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S
 from pkm_controller.kinematics import SafetyLimits, Thresholds
 
@@ -376,6 +376,26 @@ AGGREGATOR = ParameterTable(topics.AGGREGATOR_NODE, (
 ))
 """pkm_diagnostic_aggregator (nodes/aggregator_node.py; it reads config/aggregator.yaml itself)."""
 
+_SCENE = scene.SceneConfig()
+
+SCENE = ParameterTable(topics.SCENE_NODE, (
+    MACHINE_FILE,
+    ParameterSpec("publish_rate_hz", 20.0,
+                  "rate of /pkm/scene and /pkm/tool_transform, Hz (a viewer's rate, normal scheduling; "
+                  "each period takes only the newest joint state, pose and margins)",
+                  within(1.0, 60.0, "Hz")),
+    ParameterSpec("path_rate_hz", 2.0,
+                  "rate of /pkm/scene/path (the whole path travelled each time), Hz",
+                  within(0.1, 30.0, "Hz")),
+    ParameterSpec("path_max_points", _SCENE.path_max_points,
+                  "points of the path travelled kept (the oldest go first)", integer_within(2, 100_000)),
+    ParameterSpec("path_min_spacing_m", _SCENE.path_min_spacing_m,
+                  "a path point is kept when this far (x-y) from the last one or when its margin band "
+                  "changes, m", POSITIVE),
+    DIAGNOSTIC_PERIOD,
+))
+"""pkm_scene (nodes/scene_node.py; config/scene.yaml)."""
+
 VIEWER = ParameterTable(topics.VIEWER_NODE, (
     ParameterSpec("host", live_view.DEFAULT_HOST,
                   "address the Foxglove WebSocket server binds to (localhost unless asked: it serves "
@@ -388,5 +408,5 @@ VIEWER = ParameterTable(topics.VIEWER_NODE, (
 ))
 """pkm_foxglove (nodes/foxglove_node.py; no YAML file: `./pkm up --foxglove` and `./pkm view` pass -p)."""
 
-TABLES = (CONTROLLER, WATCHDOG, PLANT, RECORDER, PLAYER, AGGREGATOR, VIEWER)
+TABLES = (CONTROLLER, WATCHDOG, PLANT, RECORDER, PLAYER, AGGREGATOR, SCENE, VIEWER)
 """Every node's table."""
