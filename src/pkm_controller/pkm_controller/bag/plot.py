@@ -14,8 +14,9 @@
 
 Times are the messages' header stamps (s from the first one), not the recorder's receipt times:
 a recorder that fell behind for a moment must not look like a tracking error.
-Messages are decoded with `rosbags` from the definitions stored in the bag itself (no ROS
-environment needed); the bag may be unindexed (a linear scan is used).
+Messages are read with `bag.reader` (indexed, or salvaged by a linear scan when a killed recorder
+left the bag unindexed) and decoded with `rosbags` from the definitions stored in the bag itself
+(no ROS environment needed).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from pkm_controller import errors, topics
+from pkm_controller.bag.reader import ChannelInfo, read_bag
 
 JOINT_COMMANDS = topics.JOINT_COMMANDS.name
 JOINT_STATES = topics.JOINT_STATES.name
@@ -55,67 +57,65 @@ MARGIN_FIELDS = ("margin", "lambda_1", "lambda_2", "m_a", "m_b", "decelerate_thr
                  "halt_threshold", "leaving_multiplier", "lambda_min", "lambda_max", "leg3_min", "status")
 
 
-def _typestore_for(reader: Any) -> None:
-    """Register the bag's own definitions (custom pkm_interfaces types included)."""
-    from rosbags.typesys import get_types_from_msg
+def _typestore_for(channels: list[ChannelInfo]) -> Any:
+    """Jazzy's types plus the bag's own definitions (custom pkm_interfaces types included)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+    store = get_typestore(Stores.ROS2_JAZZY)
     types: dict[str, Any] = {}
-    for connection in reader.connections:
-        if connection.msgtype not in reader.typestore.types and connection.msgdef.data:
-            types.update(get_types_from_msg(connection.msgdef.data, connection.msgtype))
+    for channel in channels:
+        if channel.type_name not in store.types and channel.definition:
+            types.update(get_types_from_msg(channel.definition, channel.type_name))
     if types:
-        reader.typestore.register(types)
+        store.register(types)
+    return store
 
 
 def load_series(bag: Path) -> RunSeries:
-    """Read what the figures need from a bag. Raises BagError if it cannot be read."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
+    """Read what the figures need from a bag (indexed or not). Raises BagError if it cannot be read."""
     series = RunSeries()
     wanted = {JOINT_COMMANDS, JOINT_STATES, CONTROLLER_STATE, TOOL_POSE, *MARGINS}
     last_status: dict[str, int] = {}
+    raw_messages, report = read_bag(bag, wanted)
     try:
-        reader_cm = AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY))
-        with reader_cm as reader:
-            _typestore_for(reader)
-            connections = [c for c in reader.connections if c.topic in wanted]
-            t0: int | None = None
-            for connection, log_time, raw in reader.messages(connections=connections):
-                msg: Any = reader.deserialize(raw, connection.msgtype)
-                topic = connection.topic
-                stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-                stamp_ns = stamp_ns or log_time  # an unstamped message: its receipt time
-                t0 = stamp_ns if t0 is None else t0
-                t = (stamp_ns - t0) * 1e-9
-                if topic == JOINT_COMMANDS and msg.points:
-                    series.command_t.append(t)
-                    series.command.append([float(v) for v in msg.points[0].positions])
-                elif topic == JOINT_STATES and len(msg.position):
-                    series.measured_t.append(t)
-                    series.measured.append([float(v) for v in msg.position])
-                elif topic == TOOL_POSE:
-                    series.pose_xy.append((float(msg.pose.position.x), float(msg.pose.position.y)))
-                elif topic == CONTROLLER_STATE:
-                    series.reference_xy.append((float(msg.reference_tool[0]), float(msg.reference_tool[1])))
-                    if len(msg.error_positions) == 3:
-                        series.error_t.append(t)
-                        series.error.append([float(v) for v in msg.error_positions])
-                    if msg.status != last_status.get(topic, 0):
-                        series.events.append((t, f"controller status {msg.status}: {msg.reason}"))
-                    last_status[topic] = int(msg.status)
-                elif topic in MARGINS:
-                    values = series.margins.setdefault(topic, {k: [] for k in ("t", *MARGIN_FIELDS)})
-                    values["t"].append(t)
-                    for name in MARGIN_FIELDS:
-                        values[name].append(float(getattr(msg, name)))
-                    if int(msg.status) != last_status.get(topic, 0):
-                        series.events.append((t, f"{topic.rsplit('/', 1)[1]} status {msg.status}"))
-                    last_status[topic] = int(msg.status)
+        store = _typestore_for([c for c in report.channels.values() if c.topic in wanted])
+        t0: int | None = None
+        for raw in raw_messages:
+            topic = raw.channel.topic
+            log_time = raw.log_time
+            msg: Any = store.deserialize_cdr(raw.data, raw.channel.type_name)
+            stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+            stamp_ns = stamp_ns or log_time  # an unstamped message: its receipt time
+            t0 = stamp_ns if t0 is None else t0
+            t = (stamp_ns - t0) * 1e-9
+            if topic == JOINT_COMMANDS and msg.points:
+                series.command_t.append(t)
+                series.command.append([float(v) for v in msg.points[0].positions])
+            elif topic == JOINT_STATES and len(msg.position):
+                series.measured_t.append(t)
+                series.measured.append([float(v) for v in msg.position])
+            elif topic == TOOL_POSE:
+                series.pose_xy.append((float(msg.pose.position.x), float(msg.pose.position.y)))
+            elif topic == CONTROLLER_STATE:
+                series.reference_xy.append((float(msg.reference_tool[0]), float(msg.reference_tool[1])))
+                if len(msg.error_positions) == 3:
+                    series.error_t.append(t)
+                    series.error.append([float(v) for v in msg.error_positions])
+                if msg.status != last_status.get(topic, 0):
+                    series.events.append((t, f"controller status {msg.status}: {msg.reason}"))
+                last_status[topic] = int(msg.status)
+            elif topic in MARGINS:
+                values = series.margins.setdefault(topic, {k: [] for k in ("t", *MARGIN_FIELDS)})
+                values["t"].append(t)
+                for name in MARGIN_FIELDS:
+                    values[name].append(float(getattr(msg, name)))
+                if int(msg.status) != last_status.get(topic, 0):
+                    series.events.append((t, f"{topic.rsplit('/', 1)[1]} status {msg.status}"))
+                last_status[topic] = int(msg.status)
     except errors.PkmError:
         raise
-    except Exception as error:  # rosbags raises its own error classes for unreadable bags
-        raise errors.BagError(f"cannot read {bag} for plotting: {error}") from error
+    except Exception as error:  # rosbags raises its own error classes for undecodable messages
+        raise errors.BagError(f"cannot decode {bag} for plotting: {error}") from error
     return series
 
 

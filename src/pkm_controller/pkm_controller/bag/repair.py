@@ -1,9 +1,9 @@
 """Repair of a bag left behind by a killed recorder (like `mcap recover`).
 
-A linear scan keeps every whole record up to the first one that is cut off or damaged; the
-messages are rewritten, sorted by receive time, into a new fully indexed rosbag2 bag (summary,
-chunk and message indexes, `rosbag2` metadata record) with the same schemas, channels and
-channel metadata.
+`bag.reader` keeps every whole record up to the first one that is cut off or damaged (a linear
+scan with `mcap`'s StreamReader, or the indexes of a finished bag); the messages are rewritten,
+sorted by receive time, into a new fully indexed rosbag2 bag (summary, chunk and message indexes,
+`rosbag2` metadata record) with the same schemas, channels and channel metadata.
 """
 
 from __future__ import annotations
@@ -72,8 +72,7 @@ def repair(source: str | Path, output: str | Path | None = None, *, in_place: bo
     with BagWriter(target, chunk_size=chunk_size, min_free_bytes=0, fsync=False) as writer:
         channel_map: dict[int, int] = {}
         for channel in sorted(report.channels.values(), key=lambda c: c.channel_id):
-            schema = report.schemas.get(channel.schema_id)
-            definition = MessageDefinition(channel.type_name, schema.encoding if schema else "ros2msg",
+            definition = MessageDefinition(channel.type_name, channel.schema_encoding or "ros2msg",
                                            channel.definition)
             try:
                 offered = bag_qos.parse_profiles(channel.metadata.get("offered_qos_profiles", ""))
