@@ -1,6 +1,7 @@
 """The recorder node over real DDS: nothing lost, every message decoded by rosbags and compared
 with what was sent, SIGTERM finalises an indexed bag, SIGKILL + repair keeps all but the last
-fraction of a second, and an unusable output path is an error at start."""
+fraction of a second, the unindexed bag of a SIGKILL is read without repair by `bag info`,
+`bag plot` and the player, and an unusable output path is an error at start."""
 
 from __future__ import annotations
 
@@ -160,6 +161,61 @@ def test_sigkill_then_repair_keeps_all_but_the_last_second(spawn, tmp_path):
         by_index = {index_of(plain): plain for _, _, plain in decoded[topic]}
         for index in must_have:
             assert by_index[index] == to_plain(make_message(topic, index))
+
+
+def test_a_bag_left_unindexed_by_sigkill_is_read_as_it_is_by_info_plot_and_replay(spawn, tmp_path, capsys):
+    """No repair first: `bag info`, `bag plot` and the player's reading salvage the killed
+    recorder's bag (a linear scan with mcap's StreamReader), which an indexed reader refuses."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+
+    from pkm_controller.cli.main import main
+    from pkm_controller.nodes.player_node import make_plan
+    from test_recorder_support import rosbags_typestore
+
+    bag = tmp_path / "killed.mcap"
+    recorder = start_recorder(spawn, bag)
+    publisher = start_publisher(spawn, tmp_path / "sent.json", rate=500, duration=3)
+    assert wait_for(lambda: "publishing" in publisher.output(), 30), publisher.output()
+    time.sleep(2.0)
+    kill_ns = time.time_ns()
+    recorder.send_signal(signal.SIGKILL)
+    assert wait_exit(recorder, 10) is not None
+    assert wait_exit(publisher, 60) == 0, publisher.output()
+    sent = json.loads((tmp_path / "sent.json").read_text())
+    older = kill_ns - 1_000_000_000  # flushed every 0.2 s: all of these are on disk
+
+    with open(bag, "rb") as stream, pytest.raises(McapError):
+        make_reader(stream).get_summary()  # no footer: the file is not indexed
+    with pytest.raises(Exception, match="magic"), AnyReader([bag]):
+        pass
+
+    assert main(["bag", "info", str(bag), "--json"]) == 1  # readable, but not indexed
+    info = json.loads(capsys.readouterr().out)
+    assert not info["complete"]
+    counts = {t["name"]: t["count"] for t in info["topics"]}
+    for topic in STREAMS:
+        assert counts[topic] >= sum(1 for _, sent_ns in sent[topic] if sent_ns < older) > 0, topic
+
+    figures = tmp_path / "figures"
+    assert main(["bag", "plot", str(bag), "-o", str(figures)]) == 0, capsys.readouterr()
+    assert sorted(p.name for p in figures.glob("*.png")) == [
+        "joints.png", "margins.png", "tool_path.png", "tracking_error.png"]
+
+    plan = make_plan(bag, [], {}, 0.0, "none")
+    assert len(plan.messages) == info["message_count"]
+    assert [m.log_time for m in plan.messages] == sorted(m.log_time for m in plan.messages)
+    store = rosbags_typestore()
+    by_topic: dict[str, dict[int, dict]] = {}
+    for message in plan.messages:
+        plain = to_plain(store.deserialize_cdr(message.data, message.channel.type_name))
+        if message.channel.topic in STREAMS:
+            by_topic.setdefault(message.channel.topic, {})[index_of(plain)] = plain
+    for topic in STREAMS:
+        for index, sent_ns in sent[topic]:
+            if sent_ns < older:
+                assert by_topic[topic][index] == to_plain(make_message(topic, index)), (topic, index)
 
 
 def test_unusable_output_path_is_an_error_at_start(spawn, tmp_path):
