@@ -232,3 +232,36 @@ def test_writer_is_safe_with_a_background_flush(tmp_path):
     assert writer.stats.flushes > 1
     assert read_with_rosbags(bag) == {"/joint_states": expected}
     shutil.rmtree(tmp_path, ignore_errors=True)
+
+
+@pytest.mark.parametrize("compression", ["zstd", ""])
+def test_a_bag_cut_anywhere_reads_a_prefix_of_what_was_written(tmp_path, compression):
+    # Wherever a crash cuts the file, the reader neither raises nor returns a damaged message:
+    # it returns the first messages in the order written, and only the whole file is complete.
+    bag = tmp_path / "full.mcap"
+    writer = BagWriter(bag, chunk_size=1024, compression=compression, min_free_bytes=0, fsync=False)
+    channels = [writer.add_topic(topic, schemas.full_definition(type_name), [], "")
+                for topic, type_name in list(TOPICS.items())[:2]]
+    registered = bag.stat().st_size  # both channels are on disk from here on
+    written = []
+    for i in range(120):
+        data = b"\x00\x01\x00\x00" + i.to_bytes(4, "little") + b"x" * (i % 40)
+        writer.write(channels[i % 2], data, T0 + i, T0 + i)
+        written.append(data)
+        if i % 25 == 0:
+            writer.flush()
+    writer.close()
+    whole = bag.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    previous = 0
+    step = len(whole) // 30 + 1  # about 30 cuts, at offsets that fall inside every kind of record
+    for size in sorted({*range(8, len(whole), step), registered - 1, registered, len(whole) - 8, len(whole)}):
+        cut.write_bytes(whole[:size])
+        scanner = BagScanner(cut)
+        got = [m.data for m in scanner.messages()]
+        assert got == written[:len(got)] and len(got) >= previous, size
+        previous = len(got)
+        assert scanner.report.complete == (size == len(whole)), (size, scanner.report.problem)
+        if size >= registered:
+            assert {c.topic for c in scanner.report.channels.values()} == set(list(TOPICS)[:2])
+    assert previous == len(written)

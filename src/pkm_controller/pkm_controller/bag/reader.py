@@ -118,17 +118,25 @@ class BagScanner:
         self._schemas: dict[int, Schema] = {}
 
     def messages(self, topics: set[str] | None = None) -> Iterator[RawMessage]:
-        """Every readable message in file order (chunks in file order; within a chunk as written).
+        """Every readable message: of a finished bag in log time order (ties in file order), of
+        an unfinished one in file order (chunks in file order; within a chunk as written).
 
         Fills `report` as it goes; after exhaustion `report` describes the whole file.
         """
         with open(self.path, "rb") as stream:
             indexed = self._indexed_reader(stream)
             if indexed is not None:
-                yield from self._indexed(*indexed, topics)
-            else:
-                stream.seek(0)
-                yield from self._salvaged(stream, topics)
+                yielded = 0
+                for message in self._indexed(*indexed, topics):
+                    yielded += 1
+                    yield message
+                if not (self.report.problem and yielded == 0):
+                    return
+                # A damaged chunk before any message: what the linear scan keeps instead.
+                self.report = ScanReport(self.path, self.report.size)
+                self._schemas.clear()
+            stream.seek(0)
+            yield from self._salvaged(stream, topics)
 
     def scan(self) -> ScanReport:
         """Read the whole file (discarding messages) and return the report."""
@@ -165,8 +173,10 @@ class BagScanner:
         report.indexed = report.has_data_end = report.has_footer = True
         report.chunks = len(summary.chunk_indexes)
         report.compression = {index.compression for index in summary.chunk_indexes}
+        # Log time order: mcap reads a chunk only when its first message is due (file order
+        # would read every chunk before yielding the first message).
         messages = reader.iter_messages(topics=sorted(topics) if topics is not None else None,
-                                        log_time_order=False)
+                                        log_time_order=True)
         try:
             for _schema, channel, message in messages:
                 report.messages += 1
@@ -189,11 +199,16 @@ class BagScanner:
             except StopIteration:
                 return
             except (_CutOff, RecordLengthLimitExceeded):  # a length past the end of the file
-                if record_start < report.size:
+                if report.has_footer:
+                    self._stop(record_start, "the closing magic after the footer is cut off")
+                elif record_start < report.size:
                     opcode = self._opcode_at(record_start)
                     self._stop(record_start, f"record (opcode 0x{opcode:02x}) cut off at the end of the file")
                 return  # else the file ends between two records: whole, but unfinished
             except _DAMAGE as error:
+                if report.has_footer:
+                    self._stop(record_start, f"the closing magic after the footer is wrong: {error}")
+                    return
                 opcode = self._opcode_at(record_start)
                 self._stop(record_start, f"record (opcode 0x{opcode:02x}) does not decode: {error}")
                 return
@@ -219,8 +234,7 @@ class BagScanner:
             elif isinstance(record, DataEnd):
                 report.has_data_end = True
             elif isinstance(record, Footer):
-                report.has_footer = True
-                return
+                report.has_footer = True  # mcap reads the closing magic next
             else:
                 message = self._take(record, topics)
                 if message is not None:
