@@ -25,6 +25,7 @@ import os
 import shutil
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -234,7 +235,8 @@ class BagWriter:
             self.stats.payload_bytes += payload
         return written
 
-    def _guarded(self, action: Any) -> None:
+    def _guarded(self, action: Callable[[], object]) -> None:
+        """Run one mcap or file call; an OSError (disk full, I/O error) becomes a BagError."""
         try:
             action()
         except OSError as error:
