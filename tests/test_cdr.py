@@ -41,6 +41,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from pkm_interfaces.msg import (
     ControllerState,
+    PlantState,
     SingularityMargins,
     ToolSetpoint,
     ToolTrajectory,
@@ -453,6 +454,31 @@ def test_singularity_margins_encoder_with_many_bindings_and_reasons() -> None:
             assert_encodes_like_rclpy(encoder.encode(42, **fields), msg)
 
 
+# --- pkm_interfaces/PlantState --------------------------------------------------------------
+
+PLANT_STATE_FIELDS = st.fixed_dictionaries({
+    "stamp_ns": STAMP, "frame_id": TEXT, "state": UINT8, "fault_code": UINT8, "reason": LONG_TEXT,
+    "faulted_axes": NAMES, "controller": TEXT, "foreign_publishers": NAMES,
+    "foreign_commands_refused": st.integers(0, 2**32 - 1), "command_age": FLOAT,
+})
+
+
+@SETTINGS
+@given(fields=PLANT_STATE_FIELDS)
+@example(fields={
+    "stamp_ns": MAX_STAMP_NS, "frame_id": "", "state": 2, "fault_code": 1,
+    "reason": "axis rho1: following error 31.2 mm beyond its bound 30 mm", "faulted_axes": ["rho1"],
+    "controller": "/pkm_controller", "foreign_publishers": ["/intruder", "/é"],
+    "foreign_commands_refused": 2**32 - 1, "command_age": float("inf")})
+def test_plant_state(fields: dict[str, Any]) -> None:
+    values = {name: value for name, value in fields.items() if name not in ("stamp_ns", "frame_id")}
+    msg = PlantState(header=header(fields["stamp_ns"], fields["frame_id"]), **values)
+    assert_encodes_like_rclpy(cdr.encode_plant_state(**fields), msg)
+    expected = cdr.PlantStateData(**{name: tuple(value) if isinstance(value, list) else value
+                                     for name, value in fields.items()})
+    assert_decodes(cdr.decode_plant_state, msg, expected)
+
+
 # --- errors ---------------------------------------------------------------------------------
 
 def sample_messages() -> dict[Callable[[bytes], Any], bytes]:
@@ -471,6 +497,10 @@ def sample_messages() -> dict[Callable[[bytes], Any], bytes]:
             feedback_positions=[1.0] * 3, error_positions=[0.0] * 3, reference_tool=(0.0, 0.0, 0.0),
             feedback_tool=(0.0, 0.0, 0.0), error_tool=(0.0, 0.0, 0.0), goal_tool=(0.0, 0.0, 0.0),
             mode=2, status=0, reason="ok", last_command_stamp_ns=3, arrived=False),
+        cdr.decode_plant_state: cdr.encode_plant_state(
+            stamp_ns=5, frame_id="", state=2, fault_code=1, reason="rho1", faulted_axes=["rho1"],
+            controller="/pkm_controller", foreign_publishers=["/x"], foreign_commands_refused=3,
+            command_age=0.25),
         cdr.decode_singularity_margins: cdr.encode_singularity_margins(
             stamp_ns=5, frame_id="pkm_base", source="measured", binding="leg3", status=0, reason="fine",
             **{name: 0.5 for name in MARGIN_FLOAT_FIELDS}),

@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ToolTrajectory.msg"
   "msg/SingularityMargins.msg"
   "msg/ControllerState.msg"
+  "msg/PlantState.msg"
   "srv/SetEnabled.srv"
   "srv/Halt.srv"
   "srv/ResetFaults.srv"

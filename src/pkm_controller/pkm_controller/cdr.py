@@ -72,6 +72,7 @@ __all__ = [
     "JointTrajectoryData",
     "JointTrajectoryEncoder",
     "JointTrajectoryPointData",
+    "PlantStateData",
     "PoseStampedData",
     "PoseStampedEncoder",
     "SingularityMarginsData",
@@ -83,6 +84,7 @@ __all__ = [
     "decode_controller_state",
     "decode_joint_state",
     "decode_joint_trajectory",
+    "decode_plant_state",
     "decode_pose_stamped",
     "decode_singularity_margins",
     "decode_tool_setpoint",
@@ -90,6 +92,7 @@ __all__ = [
     "encode_controller_state",
     "encode_joint_state",
     "encode_joint_trajectory",
+    "encode_plant_state",
     "encode_pose_stamped",
     "encode_singularity_margins",
     "encode_tool_setpoint",
@@ -602,6 +605,63 @@ def encode_singularity_margins(*, stamp_ns: int, frame_id: str, source: str, x: 
         reason=reason)
 
 
+class _Writer:
+    """CDR bytes written field by field (each primitive aligned to its size from the payload
+    start): for the rare messages (a few a second), where a cached layout buys nothing."""
+
+    __slots__ = ("_data",)
+
+    def __init__(self) -> None:
+        self._data = bytearray(CDR_LE_HEADER)
+
+    def _align(self, alignment: int) -> None:
+        self._data += bytes(-(len(self._data) - _HEADER_SIZE) % alignment)
+
+    def primitive(self, code: str, value: float | int | bool) -> None:
+        size = struct.calcsize(code)
+        self._align(min(size, 8))
+        self._data += struct.pack("<" + code, value)
+
+    def time(self, stamp_ns: int) -> None:
+        sec, nanosec = divmod(stamp_ns, _NS_PER_S)
+        self.primitive("i", sec)
+        self.primitive("I", nanosec)
+
+    def string(self, text: str) -> None:
+        self._align(4)
+        self._data += _string_bytes(text)
+
+    def strings(self, texts: Sequence[str]) -> None:
+        self.primitive("I", len(texts))
+        for text in texts:
+            self.string(text)
+
+    def value(self) -> bytes:
+        return bytes(self._data)
+
+
+def encode_plant_state(*, stamp_ns: int, frame_id: str, state: int, fault_code: int, reason: str,
+                       faulted_axes: Sequence[str], controller: str, foreign_publishers: Sequence[str],
+                       foreign_commands_refused: int, command_age: float) -> bytes:
+    """CDR of a pkm_interfaces/PlantState (field meanings in PlantState.msg): state and fault_code
+    are its uint8 constants, foreign_commands_refused a uint32 count, command_age in s."""
+    try:
+        writer = _Writer()
+        writer.time(stamp_ns)
+        writer.string(frame_id)
+        writer.primitive("B", state)
+        writer.primitive("B", fault_code)
+        writer.string(reason)
+        writer.strings(faulted_axes)
+        writer.string(controller)
+        writer.strings(foreign_publishers)
+        writer.primitive("I", foreign_commands_refused)
+        writer.primitive("d", command_age)
+        return writer.value()
+    except (struct.error, TypeError, UnicodeEncodeError) as error:
+        raise _encoding_error("pkm_interfaces/PlantState", error) from error
+
+
 def _waypoint_layout(byte_order: str, offset: int) -> struct.Struct:
     """The struct of one pkm_interfaces/ToolWaypoint starting at payload offset `offset`:
     time_from_start (int32 sec, uint32 nanosec) then x, y, beta, feed_rate (float64), with the
@@ -760,6 +820,22 @@ class SingularityMarginsData:
     velocity_scale: float
     status: int
     reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class PlantStateData:
+    """A pkm_interfaces/PlantState (field meanings and units in PlantState.msg)."""
+
+    stamp_ns: int
+    frame_id: str
+    state: int
+    fault_code: int
+    reason: str
+    faulted_axes: tuple[str, ...]
+    controller: str
+    foreign_publishers: tuple[str, ...]
+    foreign_commands_refused: int
+    command_age: float
 
 
 class _Unpackers:
@@ -1107,3 +1183,22 @@ def decode_singularity_margins(data: Buffer) -> SingularityMarginsData:
             halt_threshold, leaving_multiplier, velocity_scale, status, reason)
     except _DECODING_ERRORS as error:
         raise _decoding_error("pkm_interfaces/SingularityMargins", error) from error
+
+
+def decode_plant_state(data: Buffer) -> PlantStateData:
+    """A pkm_interfaces/PlantState from its CDR bytes."""
+    try:
+        reader = _Reader(data)
+        stamp_ns = reader.time_ns()
+        frame_id = reader.string()
+        state, fault_code = reader.uint8_pair()
+        reason = reader.string()
+        faulted_axes = reader.strings()
+        controller = reader.string()
+        foreign_publishers = reader.strings()
+        refused = reader.uint32()
+        (command_age,) = reader.doubles(1)
+        return PlantStateData(stamp_ns, frame_id, state, fault_code, reason, faulted_axes, controller,
+                              foreign_publishers, refused, command_age)
+    except _DECODING_ERRORS as error:
+        raise _decoding_error("pkm_interfaces/PlantState", error) from error
