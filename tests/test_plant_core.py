@@ -15,9 +15,10 @@ START = inverse_kinematics(GEOMETRY, 0.0, 0.0, 0.0).joints
 assert START is not None
 
 
-def make(**config: float) -> plant_core.CommandScheduler:
-    model = plant_model.PlantModel(plant_model.PlantConfig.from_geometry(GEOMETRY, command_timeout_s=0.2),
-                                   GEOMETRY, START)
+def make(following_error_limit: float = 0.03, **config: float) -> plant_core.CommandScheduler:
+    """A scheduler over the default machine's plant (30 mm following error bound, as the node's)."""
+    model = plant_model.PlantModel(plant_model.PlantConfig.from_geometry(
+        GEOMETRY, command_timeout_s=0.2, following_error_limit=following_error_limit), GEOMETRY, START)
     return plant_core.CommandScheduler(plant_core.SchedulerConfig(**config), model)  # type: ignore[arg-type]
 
 
@@ -85,3 +86,163 @@ def test_the_queue_is_bounded() -> None:
 def test_invalid_configuration_raises(config: dict[str, float]) -> None:
     with pytest.raises(ConfigError):
         plant_core.SchedulerConfig(**config)  # type: ignore[arg-type]
+
+
+# --- issue 9: no backlog after a fault --------------------------------------------------------
+
+PERIOD = 0.002  # the plant's loop period (s)
+SPEED = 0.3  # m/s on rho1, toward the middle of its travel
+A_MAX = plant_model.PlantConfig.from_geometry(GEOMETRY).axes[0].max_acceleration
+
+
+def stopping_bound(speed: float) -> float:
+    """The issue's bound: stopping distance at the deceleration limit plus one period (m)."""
+    return speed * speed / (2.0 * A_MAX) + speed * PERIOD
+
+
+def ramp_at(t: float) -> tuple[float, float, float]:
+    return (START[0] + SPEED * t, START[1], START[2])
+
+
+def cruise(scheduler: plant_core.CommandScheduler, until_s: float, late_s: float,
+           t0: float = 0.0) -> float:
+    """Commands of a ramp at SPEED, one per period, each delivered late_s after it was due; the
+    scheduler updated every period up to until_s. Returns the last update time."""
+    t = t0
+    k = round(t0 / PERIOD)
+    while t < until_s - 1e-12:
+        k += 1
+        t = k * PERIOD
+        due = t - late_s  # what arrives now was due late_s ago
+        if due > 0.0:
+            scheduler.push(due, ramp_at(due), (SPEED, 0.0, 0.0))
+        scheduler.update(t)
+    return t
+
+
+def run_to_rest(scheduler: plant_core.CommandScheduler, t: float, limit_s: float = 2.0) -> tuple[float, float]:
+    """Update every period until rho1 is at rest; returns (rest position of rho1, time)."""
+    for _ in range(round(limit_s / PERIOD)):
+        t += PERIOD
+        state = scheduler.update(t)
+        if abs(scheduler.model.axes[0].velocity) == 0.0 and state.stopping:
+            return state.true_positions[0], t
+    raise AssertionError("rho1 did not come to rest")
+
+
+@pytest.mark.parametrize("input_wait_s", [0.1, 0.5])
+def test_a_controller_fault_stops_the_axes_within_the_stopping_distance_not_through_the_queue(
+        input_wait_s: float) -> None:
+    """The issue's failure: commands queued 0.45 s ahead of the plant's simulation (it waits for
+    late ones) were worked through after the controller faulted, 68-140 mm. Now the queue is
+    dropped and the axes brake at the acceleration limit."""
+    scheduler = make(input_wait_s=input_wait_s)
+    # Commands published one period ahead of their due time, so that a long queue builds up ahead
+    # of the simulation (the worst case: everything the controller sent is in the plant).
+    for k in range(1, 600):
+        scheduler.push(k * PERIOD, ramp_at(k * PERIOD), (SPEED, 0.0, 0.0))
+    t = 0.0
+    for _ in range(250):
+        t += PERIOD
+        state = scheduler.update(t)
+    assert scheduler.queued > 300 and not state.stopping
+    speed = abs(scheduler.model.axes[0].velocity)
+    assert speed == pytest.approx(SPEED, rel=0.05)
+    before = state.true_positions[0]
+    scheduler.set_controller_fault("following error on rho2: 0.06 m > 0.05 m")
+    rest, _ = run_to_rest(scheduler, t)
+    assert abs(rest - before) <= stopping_bound(speed) + 1e-9
+    assert scheduler.queued == 0 and scheduler.refused > 300
+    assert scheduler.status().mode == plant_core.PlantMode.STOPPING
+    assert "controller in fault" in scheduler.status().reason
+
+
+def test_late_commands_of_a_lagging_simulation_are_dropped_on_a_controller_fault() -> None:
+    """The simulation 0.45 s behind real time (old input_wait_s 0.5, commands arriving late): the
+    fault the controller reports stops the axes at once, whatever is still queued or arrives."""
+    scheduler = make(input_wait_s=0.5)
+    t = cruise(scheduler, 0.8, late_s=0.45)
+    assert 0.3 < t - scheduler.sim_t < 0.5
+    speed = abs(scheduler.model.axes[0].velocity)
+    before = scheduler.model.axes[0].position
+    scheduler.set_controller_fault("following error")
+    for k in range(1, 50):  # what the controller sent before its fault keeps arriving
+        scheduler.push(t + k * PERIOD, ramp_at(t + k * PERIOD), (SPEED, 0.0, 0.0))
+    rest, t_rest = run_to_rest(scheduler, t)
+    assert abs(rest - before) <= stopping_bound(speed) + 1e-9
+    assert scheduler.sim_t == pytest.approx(t_rest)  # real time again: nothing to wait for
+    # The controller leaves its fault (reset, holding at the measured pose): tracking resumes.
+    scheduler.set_controller_fault("")
+    for k in range(1, 51):
+        scheduler.push(t_rest + k * PERIOD, (rest, START[1], START[2]), (0.0, 0.0, 0.0))
+        state = scheduler.update(t_rest + k * PERIOD)
+    assert not state.stopping and not state.faults
+    assert state.true_positions[0] == pytest.approx(rest, abs=1e-5)
+    assert scheduler.status().mode == plant_core.PlantMode.OK
+
+
+def test_a_plant_fault_stops_the_other_axes_within_the_stopping_distance() -> None:
+    scheduler = make()
+    model = scheduler.model
+    # rho1 and rho3 ramp; rho2 is commanded a ramp while stuck, so it faults on its following error.
+    t = 0.0
+    fault_seen = None
+    speed = 0.0
+    before = 0.0
+    for k in range(1, 1000):
+        t = k * PERIOD
+        if k == 100:
+            model.set_faults(plant_model.FaultInjection(stuck_axis=1))
+        scheduler.push(t, (START[0] + SPEED * t, START[1] + SPEED * t, START[2]), (SPEED, SPEED, 0.0))
+        if fault_seen is None:
+            speed, before = abs(model.axes[0].velocity), model.axes[0].position
+        state = scheduler.update(t)
+        if state.faults and fault_seen is None:
+            fault_seen = t
+        if fault_seen is not None and model.axes[0].velocity == 0.0:
+            break
+    assert fault_seen is not None and model.axes[0].velocity == 0.0
+    assert speed == pytest.approx(SPEED, rel=0.05)
+    assert abs(model.axes[0].position - before) <= stopping_bound(speed) + 1e-9
+    status = scheduler.status()
+    assert status.mode == plant_core.PlantMode.FAULT
+    assert status.fault == plant_model.PlantFault.FOLLOWING_ERROR and status.faulted_axes == ("rho2",)
+    assert "rho2" in status.reason
+    # At rest the reference is where the axes are: once freed, the reset succeeds.
+    model.set_faults(plant_model.FaultInjection())
+    scheduler.update(t + PERIOD)
+    ok, message = model.reset_faults()
+    assert ok, message
+
+
+def test_after_the_command_timeout_the_axes_stop_within_the_stopping_distance() -> None:
+    scheduler = make(input_wait_s=0.1)
+    t = cruise(scheduler, 0.5, late_s=0.0)
+    # The controller goes silent: the plant waits input_wait_s, holds the extrapolated command,
+    # then at the command timeout (0.2 s of plant time) brakes.
+    timed_out = None
+    for _ in range(500):
+        speed, before = abs(scheduler.model.axes[0].velocity), scheduler.model.axes[0].position
+        t += PERIOD
+        state = scheduler.update(t)
+        if state.stopping:
+            timed_out = t
+            break
+    assert timed_out is not None
+    rest, _ = run_to_rest(scheduler, t)
+    assert abs(rest - before) <= stopping_bound(speed) + 1e-9
+    assert scheduler.status().mode == plant_core.PlantMode.STOPPING
+
+
+def test_stale_commands_only_the_newest_is_applied() -> None:
+    scheduler = make(input_wait_s=0.1)
+    scheduler.update(1.0)
+    # 50 commands due between 0.2 and 0.3 s, taken at 1.0 s: stale. Only the last one counts; the
+    # axis goes to it (0.2 mm steps: the older ones would have been passed on the way anyway).
+    for k in range(50):
+        scheduler.push(0.2 + k * PERIOD, (START[0] + 2e-4 * (k + 1), START[1], START[2]), (0.0, 0.0, 0.0))
+    scheduler.update(1.0 + PERIOD)
+    assert scheduler.stale_dropped == 49 and scheduler.queued == 0
+    assert scheduler.sim_t == pytest.approx(1.0 + PERIOD - 0.1)  # the wait, no further behind
+    state = scheduler.update(1.15)
+    assert state.true_positions[0] == pytest.approx(START[0] + 2e-4 * 50, abs=1e-5)

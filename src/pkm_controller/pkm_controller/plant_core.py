@@ -12,6 +12,18 @@ Between commands the model extrapolates the last one by its velocity for at most
 extrapolation_horizon_s, then holds that position (a late controller near the end of a move must
 not drag the axes past the goal).
 
+No backlog (issue 9): the wait is short (input_wait_s, 0.1 s by default, below the command
+timeout), and a command due before it is stale: of the stale commands taken together only the
+newest is applied, the others are dropped and counted. After any fault the queue is dropped and
+every axis decelerates to rest at its acceleration limit: on a fault of the plant itself
+(following error, travel), on its command timeout, and when the controller reports its own fault
+(`set_controller_fault`, from the controller's typed state), which also refuses every command
+until the controller leaves its fault. The simulation then runs in real time (there is nothing to
+wait for), so the travel after the fault is at most v^2 / (2 a_max) plus one period at the speed
+v the axis had when the plant learnt of it.
+
+`status()` sums it up as PlantState.msg carries it: mode (OK, STOPPING, FAULT), fault kind, reason.
+
 Times: seconds on one clock (the node's: ROS time minus its start). Units: m, m/s.
 """
 
@@ -23,18 +35,41 @@ from dataclasses import dataclass
 
 from pkm_controller import errors
 from pkm_controller.kinematics import Vec3
-from pkm_controller.plant_model import PlantModel, PlantState
+from pkm_controller.plant_model import PlantFault, PlantModel, PlantState
+from pkm_controller.safety import MessageEnum
+
+
+class PlantMode(MessageEnum):
+    """The plant's state; same values as the STATE_* constants of PlantState.msg."""
+
+    OK = 0
+    STOPPING = 1
+    FAULT = 2
+
+
+@dataclass(frozen=True, slots=True)
+class PlantStatus:
+    """What PlantState.msg carries of the plant itself: mode, fault kind (PlantFault.NONE unless
+    mode is FAULT), reason ("" when OK), names of the faulted axes."""
+
+    mode: PlantMode
+    fault: PlantFault
+    reason: str
+    faulted_axes: tuple[str, ...]
 
 
 @dataclass(frozen=True)
 class SchedulerConfig:
     """extrapolation_horizon_s: a command is extrapolated by its velocity for at most this long,
     then held (s). input_wait_s: the simulation runs up to this far behind real time while it
-    waits for late commands (s). max_queue: commands kept at most; older ones are dropped first
+    waits for late commands (s); a command due before that is stale (only the newest stale one
+    is applied). It bounds how old the plant's feedback is and how far the axes can travel on
+    commands already queued (0.1 s: below the command timeout; 0.5 s let the axes run on
+    68-140 mm after a controller fault, issue 9). max_queue: commands kept at most; older ones are dropped first
     (a controller publishing into a stalled plant must not grow its memory without bound)."""
 
     extrapolation_horizon_s: float = 0.01
-    input_wait_s: float = 0.5
+    input_wait_s: float = 0.1
     max_queue: int = 10_000
 
     def __post_init__(self) -> None:
@@ -56,14 +91,30 @@ class CommandScheduler:
         self.sim_t = 0.0
         self.command_t = -math.inf  # due time of the command in force (s)
         self.commands = 0
-        self.dropped = 0
+        self.dropped = 0  # overflow of max_queue
+        self.stale_dropped = 0  # due before the wait window, superseded by a newer stale command
+        self.refused = 0  # pushed or queued while the controller is in fault
+        self.controller_fault = ""  # the controller's fault reason ("" = none)
         self.state: PlantState | None = None
         self._queue: collections.deque[tuple[float, Vec3, Vec3]] = collections.deque()
         self._last_command: tuple[Vec3, Vec3] | None = None
         self._held = False
 
+    def set_controller_fault(self, reason: str) -> None:
+        """The controller's fault, from its typed state (reason; "" = not in fault). On a new
+        fault the queued commands are dropped and the axes decelerate to rest; while it lasts
+        every command is refused (it commands the hold of a controller that lost track)."""
+        if reason and not self.controller_fault:
+            self.refused += len(self._queue)
+            self._queue.clear()
+        self.controller_fault = reason
+        self.model.request_stop(bool(reason))
+
     def push(self, due_s: float, positions: Vec3, velocities: Vec3) -> None:
         """Queue one command due at due_s (s): positions (m), velocity feed-forward (m/s)."""
+        if self.controller_fault:
+            self.refused += 1
+            return
         if len(self._queue) >= self.config.max_queue:
             self._queue.popleft()
             self.dropped += 1
@@ -74,13 +125,60 @@ class CommandScheduler:
     def queued(self) -> int:
         return len(self._queue)
 
+    @property
+    def stopped_by_fault(self) -> bool:
+        """A fault of the plant or of the controller: no command is executed."""
+        return bool(self.controller_fault) or self.model.faulted
+
     def update(self, wall_s: float) -> PlantState:
         """Run the model toward real time wall_s (s) and return the measured state."""
+        if self.stopped_by_fault:
+            # Nothing to wait for and nothing to execute: the axes brake in real time, and the
+            # reference follows them (as LinuxCNC's commanded position takes the feedback after a
+            # following error), so that once at rest a reset finds no following error.
+            self.dropped += len(self._queue)
+            self._queue.clear()
+            state = self._step_to(max(wall_s, self.sim_t))
+            if state.feedback_valid:
+                self.model.command(state.positions, (0.0, 0.0, 0.0), self.sim_t)
+                self._last_command = (state.positions, (0.0, 0.0, 0.0))
+                self.command_t = self.sim_t
+                self._held = True
+            return state
+        window_start = wall_s - self.config.input_wait_s
         newest = self._queue[-1][0] if self._queue else self.command_t
-        target = min(wall_s, max(newest, wall_s - self.config.input_wait_s))
-        while self._queue and self._queue[0][0] <= target:
-            self._apply(*self._queue.popleft())
+        target = min(wall_s, max(newest, window_start))
+        queue = self._queue
+        # Stale commands (due before the wait window): only the newest of them counts.
+        while len(queue) >= 2 and queue[1][0] <= window_start and queue[1][0] <= target:
+            queue.popleft()
+            self.stale_dropped += 1
+        while queue and queue[0][0] <= target:
+            self._apply(*queue.popleft())
+            if self.model.faulted:
+                self.dropped += len(queue)
+                queue.clear()
         return self._step_to(max(target, self.sim_t))
+
+    def status(self) -> PlantStatus:
+        """Mode, fault kind and reason of the last update (see PlantState.msg)."""
+        state = self.state
+        if state is None:
+            return PlantStatus(PlantMode.STOPPING, PlantFault.NONE, "not started", ())
+        if state.faults:
+            return PlantStatus(PlantMode.FAULT, self.model.first_fault_kind,
+                               "; ".join(reason for _, reason in state.faults),
+                               tuple(name for name, _ in state.faults))
+        if not state.feedback_valid:
+            return PlantStatus(PlantMode.FAULT, PlantFault.FEEDBACK_LOST, "feedback lost: no valid encoder "
+                               "position (fault injection lost_feedback)", ())
+        if self.controller_fault:
+            return PlantStatus(PlantMode.STOPPING, PlantFault.NONE,
+                               f"controller in fault ({self.controller_fault}): stopped, commands refused", ())
+        if state.stopping:
+            return PlantStatus(PlantMode.STOPPING, PlantFault.NONE,
+                               "commands stale: controlled stop (is pkm_controller running?)", ())
+        return PlantStatus(PlantMode.OK, PlantFault.NONE, "", ())
 
     def _apply(self, due_s: float, positions: Vec3, velocities: Vec3) -> None:
         t = max(due_s, self.sim_t)

@@ -15,6 +15,8 @@ Safety behaviour, after LinuxCNC and ros2_control's mock hardware:
   axis; a faulted plant brings every axis to a controlled stop (max deceleration) and holds;
 - commands older than command_timeout_s (or none yet) bring the axes to a controlled stop and
   hold (`stopping`); fresh commands resume tracking;
+- a stop request (`request_stop`: the scheduler's, when the controller is in fault) brings the
+  axes to a controlled stop too and ignores commands until it is withdrawn;
 - travel limits are hard stops: an axis never leaves [lower, upper]; a command beyond them is
   clamped and latches the fault "axis rhoN commanded beyond travel";
 - fault injection: lost feedback (measured state frozen, feedback_valid False), a stuck axis
@@ -33,6 +35,7 @@ from typing import Any
 
 from pkm_controller import errors
 from pkm_controller.kinematics import JOINT_NAMES, Geometry, Status, Vec3, direct_kinematics, jacobians
+from pkm_controller.safety import MessageEnum
 
 # Velocity below which a stopping axis counts as stopped (m/s).
 _STOPPED_VELOCITY = 1e-9
@@ -41,6 +44,15 @@ _STOPPED_VELOCITY = 1e-9
 _MAX_SUBSTEPS = 1000
 # Pose change (m, rad) below which the efforts of the last Jacobian are reused.
 _EFFORT_REFRESH = 1e-3
+
+
+class PlantFault(MessageEnum):
+    """What faulted the plant; same values as the FAULT_* constants of PlantState.msg."""
+
+    NONE = 0
+    FOLLOWING_ERROR = 1
+    BEYOND_TRAVEL = 2
+    FEEDBACK_LOST = 3
 
 
 def _require(condition: bool, message: str) -> None:
@@ -241,6 +253,8 @@ class PlantModel:
         self._cmd_vel: list[float] = [0.0, 0.0, 0.0]
         self._cmd_t: float | None = None
         self._faults: dict[str, str] = {}
+        self._fault_kinds: dict[str, PlantFault] = {}
+        self._stop_requested = False
         self._frozen: tuple[Vec3, Vec3] | None = None
         self._last_ferr: Vec3 = (0.0, 0.0, 0.0)
         self._effort_cache: tuple[Vec3, Vec3, Vec3] | None = None
@@ -285,6 +299,7 @@ class PlantModel:
             cfg = axis.config
             p = float(positions[i])
             if p < cfg.lower or p > cfg.upper:
+                self._fault_kinds.setdefault(cfg.name, PlantFault.BEYOND_TRAVEL)
                 self._faults.setdefault(
                     cfg.name, f"axis {cfg.name} commanded beyond travel: {p:.6g} m outside "
                     f"[{cfg.lower:.6g}, {cfg.upper:.6g}] m")
@@ -292,6 +307,15 @@ class PlantModel:
             self._cmd_pos[i] = p
             self._cmd_vel[i] = float(vel[i])
         self._cmd_t = t
+
+    def request_stop(self, stop: bool) -> None:
+        """stop True: decelerate every axis to rest at its acceleration limit and hold, whatever
+        the commands (the controller is in fault); False: track fresh commands again."""
+        self._stop_requested = bool(stop)
+
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop_requested
 
     def reset_faults(self) -> tuple[bool, str]:
         """Clear the latched faults if every following error is back within its bound and every
@@ -306,6 +330,7 @@ class PlantModel:
                                f"its bound {cfg.following_error_limit * 1e3:.3f} mm")
         cleared = "; ".join(f"{name}: {reason}" for name, reason in self._faults.items())
         self._faults.clear()
+        self._fault_kinds.clear()
         return True, f"cleared: {cleared}"
 
     # ---- state -------------------------------------------------------------------------------
@@ -317,6 +342,11 @@ class PlantModel:
     @property
     def faults(self) -> tuple[tuple[str, str], ...]:
         return tuple(self._faults.items())
+
+    @property
+    def first_fault_kind(self) -> PlantFault:
+        """The kind of the first fault latched (NONE without one)."""
+        return next(iter(self._fault_kinds.values()), PlantFault.NONE)
 
     def _commands_fresh(self, t: float) -> bool:
         return self._cmd_t is not None and t - self._cmd_t <= self.config.command_timeout_s
@@ -357,7 +387,7 @@ class PlantModel:
 
     def _substep(self, t: float, dt: float) -> None:
         fresh = self._commands_fresh(t)
-        stop = self.faulted or not fresh
+        stop = self.faulted or not fresh or self._stop_requested
         for i, axis in enumerate(self.axes):
             if stop:
                 axis.brake(dt)
@@ -373,6 +403,7 @@ class PlantModel:
             cfg = axis.config
             # While stopping the command is not tracked, so its following error is not a fault.
             if not stop and abs(e) > cfg.following_error_limit:
+                self._fault_kinds.setdefault(cfg.name, PlantFault.FOLLOWING_ERROR)
                 self._faults.setdefault(
                     cfg.name, f"axis {cfg.name}: following error {e * 1e3:.3f} mm beyond its bound "
                     f"{cfg.following_error_limit * 1e3:.3f} mm")
@@ -415,7 +446,8 @@ class PlantModel:
             t=t, positions=positions, velocities=velocities, efforts=efforts,
             following_errors=self._last_ferr, faults=self.faults, pose=fk.pose,
             pose_status=fk.status, pose_reason=fk.reason,
-            stopping=self.faulted or not self._commands_fresh(t), feedback_valid=feedback_valid,
+            stopping=self.faulted or self._stop_requested or not self._commands_fresh(t),
+            feedback_valid=feedback_valid,
             true_positions=true_positions)
 
     def _efforts(self, pose: Vec3) -> Vec3:
