@@ -120,7 +120,8 @@ def cruise(scheduler: plant_core.CommandScheduler, until_s: float, late_s: float
     return t
 
 
-def run_to_rest(scheduler: plant_core.CommandScheduler, t: float, limit_s: float = 2.0) -> tuple[float, float]:
+def run_to_rest(scheduler: plant_core.CommandScheduler, t: float,
+                limit_s: float = 2.0) -> tuple[float, float]:
     """Update every period until rho1 is at rest; returns (rest position of rho1, time)."""
     for _ in range(round(limit_s / PERIOD)):
         t += PERIOD
@@ -246,3 +247,28 @@ def test_stale_commands_only_the_newest_is_applied() -> None:
     assert scheduler.sim_t == pytest.approx(1.0 + PERIOD - 0.1)  # the wait, no further behind
     state = scheduler.update(1.15)
     assert state.true_positions[0] == pytest.approx(START[0] + 2e-4 * 50, abs=1e-5)
+
+
+# --- one owner --------------------------------------------------------------------------------
+
+def test_the_gate_admits_only_the_controllers_publisher_and_names_the_others() -> None:
+    gate = plant_core.PublisherGate("/pkm_controller")
+    real, intruder, impostor = b"\x01" * 16, b"\x02" * 16, b"\x03" * 16
+    assert not gate.admit(real) and gate.unverified == 1  # before the graph showed it
+    assert gate.update_graph([plant_core.Endpoint("/pkm_controller", real)])
+    assert gate.owner == "/pkm_controller" and gate.foreign == ()
+    assert gate.admit(real)
+    assert gate.update_graph([plant_core.Endpoint("/pkm_controller", real),
+                              plant_core.Endpoint("/intruder", intruder),
+                              plant_core.Endpoint("/pkm_controller", impostor)])
+    assert gate.admit(real) and not gate.admit(intruder) and not gate.admit(impostor)
+    assert gate.refused == 2
+    assert gate.foreign == ("/intruder", "/pkm_controller (a second publisher of that name)")
+    assert not gate.update_graph([plant_core.Endpoint("/pkm_controller", impostor),
+                                  plant_core.Endpoint("/pkm_controller", real),
+                                  plant_core.Endpoint("/intruder", intruder)])  # order: no change
+    # The controller restarts: its new endpoint is bound, the old one's samples are refused.
+    assert gate.update_graph([plant_core.Endpoint("/pkm_controller", impostor)])
+    assert gate.admit(impostor) and not gate.admit(real) and gate.foreign == ()
+    assert gate.update_graph([]) and gate.owner == ""
+    assert gate.admit(None)  # no GID readable: admitted (the graph report is all there is)

@@ -13,7 +13,7 @@ pkm_plant:
     drive_lag_s: 0.005            # s
     encoder_resolution: 1.0e-6    # m
     extrapolation_horizon_s: 0.01 # s, a late command is extrapolated by its velocity this long, then held
-    input_wait_s: 0.5             # s, the simulation runs up to this far behind real time while it waits for late commands
+    input_wait_s: 0.1             # s, the simulation runs up to this far behind real time while it waits for late commands (older ones: only the newest is applied)
     drive_headroom: 1.5           # drive velocity/acceleration capability over the joint limits the controller plans with
     tool_load: [0.0, 0.0, 0.0]    # fx N, fy N, torque about j N m
     # Fault injection, settable at run time (seed: read at start):

@@ -22,7 +22,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pkm_controller import cdr, controller_core, topics
+from pkm_controller import cdr, controller_core, plant_core, plant_model, topics
 from pkm_controller.bag.qos import QosProfileData
 from pkm_controller.kinematics import Margins, Thresholds, Vec3
 from pkm_controller.safety import WatchdogConfig
@@ -320,6 +320,41 @@ def commanded_pose_from_cdr(data: bytes) -> tuple[int, Vec3, Vec3] | None:
     except cdr.CdrError:
         return None
     return msg.stamp_ns, msg.reference_tool, msg.goal_tool
+
+
+def controller_fault_from_cdr(data: bytes) -> str | None:
+    """The fault reason of a ControllerState's CDR when its mode is FAULT, "" for any other mode,
+    None when garbled."""
+    try:
+        msg = cdr.decode_controller_state(data)
+    except cdr.CdrError:
+        return None
+    if msg.mode != controller_core.ControllerMode.FAULT:
+        return ""
+    return msg.reason or "controller in fault"
+
+
+def plant_fault_from_cdr(data: bytes) -> str | None:
+    """The fault reason of a PlantState's CDR when its state is FAULT, "" for any other state,
+    None when garbled."""
+    try:
+        msg = cdr.decode_plant_state(data)
+    except cdr.CdrError:
+        return None
+    if msg.state != plant_core.PlantMode.FAULT:
+        return ""
+    return msg.reason or f"fault {plant_model.PlantFault.label_of(msg.fault_code)}"
+
+
+def plant_state_cdr(stamp_ns: int, status: plant_core.PlantStatus, *, controller: str,
+                    foreign_publishers: Sequence[str], foreign_commands_refused: int,
+                    command_age_s: float) -> bytes:
+    """CDR of the plant's PlantState (see PlantState.msg; command_age_s in s)."""
+    return cdr.encode_plant_state(
+        stamp_ns=stamp_ns, frame_id="", state=int(status.mode), fault_code=int(status.fault),
+        reason=status.reason, faulted_axes=status.faulted_axes, controller=controller,
+        foreign_publishers=foreign_publishers, foreign_commands_refused=foreign_commands_refused % 2**32,
+        command_age=float(command_age_s))
 
 
 def joint_command_from_cdr(data: bytes) -> tuple[int, float, Vec3, Vec3] | None:

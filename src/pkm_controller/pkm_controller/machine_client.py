@@ -40,7 +40,7 @@ class MachineClient:
     """Talks to pkm_controller, pkm_watchdog and pkm_plant; every callback stores the newest
     message (and a bounded history) under a lock."""
 
-    ALL_STREAMS = ("state", "commanded", "measured", "joints", "command", "pose")
+    ALL_STREAMS = ("state", "commanded", "measured", "joints", "command", "pose", "plant")
 
     def __init__(self, name: str = "pkm_client", history: int = 20000,
                  streams: Sequence[str] = ALL_STREAMS, aggregated: bool = False) -> None:
@@ -51,7 +51,13 @@ class MachineClient:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped
-        from pkm_interfaces.msg import ControllerState, SingularityMargins, ToolSetpoint, ToolTrajectory
+        from pkm_interfaces.msg import (
+            ControllerState,
+            PlantState,
+            SingularityMargins,
+            ToolSetpoint,
+            ToolTrajectory,
+        )
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory
@@ -64,7 +70,7 @@ class MachineClient:
         self.latest: dict[str, Any] = {}
         self.history: dict[str, collections.deque[tuple[float, Any]]] = {
             key: collections.deque(maxlen=history)
-            for key in ("state", "commanded", "measured", "joints", "command", "pose")}
+            for key in self.ALL_STREAMS}
         self.diagnostics: dict[str, Any] = {}
         self.aggregated: dict[str, Any] = {}  # the newest /diagnostics_agg array, by status name
         self._listeners: list[Callable[[str, Any], None]] = []
@@ -81,6 +87,9 @@ class MachineClient:
                 ("pose", PoseStamped, topics.TOOL_POSE.name)):
             if key in streams:
                 self.node.create_subscription(msg_type, topic, self._store(key), stream)
+        if "plant" in streams:  # the plant's state, 10 Hz (PlantState.msg)
+            self.node.create_subscription(PlantState, topics.PLANT_STATE.name, self._store("plant"),
+                                          conversions.qos_profile(topics.PLANT_STATE.qos))
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
                                       conversions.qos_profile(topics.DIAGNOSTICS.qos))
         if aggregated:

@@ -65,8 +65,9 @@ class SchedulerConfig:
     waits for late commands (s); a command due before that is stale (only the newest stale one
     is applied). It bounds how old the plant's feedback is and how far the axes can travel on
     commands already queued (0.1 s: below the command timeout; 0.5 s let the axes run on
-    68-140 mm after a controller fault, issue 9). max_queue: commands kept at most; older ones are dropped first
-    (a controller publishing into a stalled plant must not grow its memory without bound)."""
+    68-140 mm after a controller fault, issue 9). max_queue: commands kept at most; older ones
+    are dropped first (a controller publishing into a stalled plant must not grow its memory
+    without bound)."""
 
     extrapolation_horizon_s: float = 0.01
     input_wait_s: float = 0.1
@@ -173,8 +174,8 @@ class CommandScheduler:
             return PlantStatus(PlantMode.FAULT, PlantFault.FEEDBACK_LOST, "feedback lost: no valid encoder "
                                "position (fault injection lost_feedback)", ())
         if self.controller_fault:
-            return PlantStatus(PlantMode.STOPPING, PlantFault.NONE,
-                               f"controller in fault ({self.controller_fault}): stopped, commands refused", ())
+            return PlantStatus(PlantMode.STOPPING, PlantFault.NONE, f"controller in fault "
+                               f"({self.controller_fault}): stopped, commands refused", ())
         if state.stopping:
             return PlantStatus(PlantMode.STOPPING, PlantFault.NONE,
                                "commands stale: controlled stop (is pkm_controller running?)", ())
@@ -204,3 +205,65 @@ class CommandScheduler:
         self.state = self.model.step(t)
         self.sim_t = max(self.sim_t, t)
         return self.state
+
+
+# --- one owner: whose commands the plant executes --------------------------------------------
+
+@dataclass(frozen=True, slots=True)
+class Endpoint:
+    """A publisher on a topic as the graph shows it: its node's fully qualified name and its
+    endpoint GID (the bytes each taken sample names its publisher by)."""
+
+    node: str
+    gid: bytes
+
+
+class PublisherGate:
+    """Which samples of a topic a node acts on: those of one publisher of the owner node (the
+    controller, for the plant's joint commands). Fed the topic's publishers from the graph
+    (`update_graph`, every ~0.5 s, outside the loop) and asked per sample (`admit`, in the loop).
+
+    The owner's endpoint is bound when first seen and kept while it exists, so that a second
+    publisher taking the owner's name is foreign too; when it goes (the controller restarted) the
+    next endpoint of that name is bound. Every other publisher is foreign: its samples are
+    refused and counted, its node named in `foreign`. A sample whose publisher the graph has not
+    shown yet is dropped as unverified (a publisher seen for the first time, before the next
+    graph check). A sample without a GID (the node could not read it) is admitted: the check is
+    then the graph's report only."""
+
+    def __init__(self, owner: str) -> None:
+        self.owner_name = owner
+        self.owner_gid: bytes | None = None
+        self.foreign: tuple[str, ...] = ()
+        self._foreign_gids: frozenset[bytes] = frozenset()
+        self.refused = 0
+        self.unverified = 0
+
+    @property
+    def owner(self) -> str:
+        """The owner's name once one of its endpoints is bound, else ""."""
+        return self.owner_name if self.owner_gid is not None else ""
+
+    def update_graph(self, endpoints: list[Endpoint]) -> bool:
+        """The topic's publishers now; returns whether the owner or the foreign set changed."""
+        before = (self.owner_gid, self.foreign)
+        mine = [e.gid for e in endpoints if e.node == self.owner_name]
+        owner = self.owner_gid if self.owner_gid in mine else (mine[0] if mine else None)
+        others = [e for e in endpoints if e.gid != owner]
+        names = sorted({e.node if e.node != self.owner_name else f"{e.node} (a second publisher of that name)"
+                        for e in others})
+        # One reference store each (the loop reads them while this runs in another thread).
+        self._foreign_gids = frozenset(e.gid for e in others)
+        self.owner_gid = owner
+        self.foreign = tuple(names)
+        return before != (self.owner_gid, self.foreign)
+
+    def admit(self, gid: bytes | None) -> bool:
+        """Whether to act on a sample of the publisher `gid`; counts what it refuses."""
+        if gid is None or gid == self.owner_gid:
+            return True
+        if gid in self._foreign_gids:
+            self.refused += 1
+        else:
+            self.unverified += 1
+        return False

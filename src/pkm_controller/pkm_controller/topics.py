@@ -31,6 +31,9 @@ COMMAND_QOS = QosSpec(True, 100, False, "commands: none may be lost, none replay
 # writer drops what a stalled reader has not acknowledged once its history is full; stalls of
 # 0.2-0.4 s were measured on a loaded 2-core machine, so keep 1 s of history at 1 kHz.
 STREAM_QOS = QosSpec(True, 1000, False, "control-rate stream: recorded losslessly, 1 s of slack")
+# A node's state at a modest rate and on every change (PlantState, 10 Hz): reliable, volatile;
+# depth 10 keeps a second of it for the recorder.
+STATE_QOS = QosSpec(True, 10, False, "a node's state at ~10 Hz and on change: reliable, 1 s of history")
 # Subscribers of /diagnostics: reliable (compatible with every publisher), depth 10 so that the
 # arrays of several nodes arriving together are all taken.
 DIAGNOSTICS_QOS = QosSpec(True, 10, False, "diagnostics at ~1 Hz from every node: keep each node's array")
@@ -60,6 +63,8 @@ JOINT_COMMANDS = TopicSpec("/pkm_controller/joint_trajectory", "trajectory_msgs/
                            STREAM_QOS, "joint commands: one point (positions, velocities) per control period")
 CONTROLLER_STATE = TopicSpec("/pkm_controller/controller_state", "pkm_interfaces/msg/ControllerState",
                              STREAM_QOS, "reference, feedback, error, mode and status of the IK controller")
+PLANT_STATE = TopicSpec("/pkm_plant/state", "pkm_interfaces/msg/PlantState", STATE_QOS,
+                        "the plant's state (ok, stopping, fault and why), its controller, foreign publishers")
 JOINT_STATES = TopicSpec("/joint_states", "sensor_msgs/msg/JointState", STREAM_QOS,
                          "measured joint positions (m), velocities (m/s), efforts (N)")
 TOOL_POSE = TopicSpec("/pkm/tool_pose", "geometry_msgs/msg/PoseStamped", STREAM_QOS,
@@ -77,7 +82,7 @@ DIAGNOSTICS_TOPLEVEL = TopicSpec("/diagnostics_toplevel_state", "diagnostic_msgs
 ROSOUT = TopicSpec("/rosout", "rcl_interfaces/msg/Log", ROSOUT_QOS, "log messages of every node")
 
 MACHINE_TOPICS: tuple[TopicSpec, ...] = (
-    TOOL_SETPOINT, TOOL_TRAJECTORY, JOINT_COMMANDS, CONTROLLER_STATE, JOINT_STATES, TOOL_POSE,
+    TOOL_SETPOINT, TOOL_TRAJECTORY, JOINT_COMMANDS, CONTROLLER_STATE, PLANT_STATE, JOINT_STATES, TOOL_POSE,
     MARGINS_COMMANDED, MARGINS_MEASURED, DIAGNOSTICS, DIAGNOSTICS_AGG, DIAGNOSTICS_TOPLEVEL, ROSOUT,
 )
 """Every topic of the machine; the recorder records all of them."""

@@ -192,3 +192,108 @@ class ControlLoop:
             if took > period_ns:
                 stats.overruns += 1
             deadline += period_ns
+
+
+# --- samples with their publisher (who may command the plant) ---------------------------------
+
+class _Allocator(ctypes.Structure):
+    _fields_ = [("allocate", ctypes.c_void_p), ("deallocate", ctypes.c_void_p),
+                ("reallocate", ctypes.c_void_p), ("zero_allocate", ctypes.c_void_p),
+                ("state", ctypes.c_void_p)]
+
+
+class _SerializedMessage(ctypes.Structure):  # rcutils_uint8_array_t
+    _fields_ = [("buffer", ctypes.POINTER(ctypes.c_uint8)), ("buffer_length", ctypes.c_size_t),
+                ("buffer_capacity", ctypes.c_size_t), ("allocator", _Allocator)]
+
+
+class _Gid(ctypes.Structure):  # rmw_gid_t (Jazzy: RMW_GID_STORAGE_SIZE 16)
+    _fields_ = [("implementation_identifier", ctypes.c_char_p), ("data", ctypes.c_uint8 * 16)]
+
+
+class _MessageInfo(ctypes.Structure):  # rmw_message_info_t
+    _fields_ = [("source_timestamp", ctypes.c_int64), ("received_timestamp", ctypes.c_int64),
+                ("publication_sequence_number", ctypes.c_uint64),
+                ("reception_sequence_number", ctypes.c_uint64), ("publisher_gid", _Gid),
+                ("from_intra_process", ctypes.c_bool)]
+
+
+_RCL_RET_OK = 0
+_SERIALIZED_CAPACITY = 4096
+
+
+def _load_rcl() -> tuple[Any, Any] | None:
+    try:
+        rcl = ctypes.CDLL("librcl.so")
+        rcutils = ctypes.CDLL("librcutils.so")
+        rcutils.rcutils_get_default_allocator.restype = _Allocator
+        rcutils.rcutils_uint8_array_init.argtypes = [ctypes.POINTER(_SerializedMessage), ctypes.c_size_t,
+                                                     ctypes.POINTER(_Allocator)]
+        rcutils.rcutils_uint8_array_fini.argtypes = [ctypes.POINTER(_SerializedMessage)]
+        rcl.rcl_take_serialized_message.argtypes = [ctypes.c_void_p, ctypes.POINTER(_SerializedMessage),
+                                                    ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
+        return rcl, rcutils
+    except (OSError, AttributeError):
+        return None
+
+
+class PublisherTake:
+    """Takes the samples of a raw subscription with the GID of the publisher of each, which
+    rclpy 7.1.6's take_message does not give (its message info has timestamps and sequence
+    numbers only): rcl_take_serialized_message through ctypes on the subscription's rcl handle,
+    the call rclpy makes itself for a raw take. The GID is the one the graph shows as the
+    publisher's endpoint_gid (get_publishers_info_by_topic). Where librcl cannot be loaded
+    (`available` False) it falls back to rclpy's take and gives None for the GID."""
+
+    def __init__(self, subscription: Any) -> None:
+        self.subscription = subscription
+        self._libs = _load_rcl()
+        self._message = _SerializedMessage()
+        self._info = _MessageInfo()
+        if self._libs is not None:
+            allocator = self._libs[1].rcutils_get_default_allocator()
+            if self._libs[1].rcutils_uint8_array_init(ctypes.byref(self._message), _SERIALIZED_CAPACITY,
+                                                      ctypes.byref(allocator)) != _RCL_RET_OK:
+                self._libs = None
+
+    @property
+    def available(self) -> bool:
+        return self._libs is not None
+
+    def take_all(self, limit: int = 100_000) -> list[tuple[bytes, bytes | None]]:
+        """Every waiting sample, oldest first (at most limit), each with its publisher's GID."""
+        if self._libs is None:
+            return [(data, None) for data in take_all(self.subscription, limit)]
+        rcl = self._libs[0]
+        handle = self.subscription.handle
+        message, info = self._message, self._info
+        out: list[tuple[bytes, bytes | None]] = []
+        with handle:
+            pointer = handle.pointer
+            while len(out) < limit:
+                if rcl.rcl_take_serialized_message(pointer, ctypes.byref(message), ctypes.byref(info),
+                                                   None) != _RCL_RET_OK:
+                    break  # RCL_RET_SUBSCRIPTION_TAKE_FAILED: nothing left (or an error: next period)
+                out.append((ctypes.string_at(message.buffer, message.buffer_length),
+                            bytes(info.publisher_gid.data)))
+        return out
+
+    def close(self) -> None:
+        """Free the take buffer (before the node is destroyed)."""
+        if self._libs is not None:
+            self._libs[1].rcutils_uint8_array_fini(ctypes.byref(self._message))
+            self._libs = None
+
+
+def graph_endpoints(node: Any, topic: str) -> list[Any]:
+    """The publishers of `topic` as plant_core.Endpoint (fully qualified node name, GID), leaving
+    out those whose node the graph does not know yet (rmw names them _NODE_NAME_UNKNOWN_ until
+    the node's discovery data arrives; the next check sees them)."""
+    from pkm_controller.plant_core import Endpoint
+
+    out = []
+    for info in node.get_publishers_info_by_topic(topic):
+        if info.node_name.startswith("_NODE_NAME_UNKNOWN_"):
+            continue
+        out.append(Endpoint(f"{info.node_namespace.rstrip('/')}/{info.node_name}", bytes(info.endpoint_gid)))
+    return out

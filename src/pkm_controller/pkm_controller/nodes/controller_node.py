@@ -3,13 +3,18 @@
 The decisions are in controller_core.ControllerCore; this node keeps the parameters, converts
 messages and publishes. Every control period (control_rate_hz, default 500 Hz) the loop thread
 (nodes/_realtime.ControlLoop) reads what arrived (setpoints and trajectories in order, the newest
-joint state, the newest commanded-margin verdict of the watchdog; raw CDR, taken by the loop),
+joint state, the newest commanded-margin verdict of the watchdog, the newest plant state; raw
+CDR, taken by the loop),
 steps the core, and publishes one trajectory_msgs/JointTrajectory point (positions m, velocities
 m/s) plus a pkm_interfaces/ControllerState, both as CDR bytes. A refused command leaves the
 machine holding; its status and reason go to ControllerState, /diagnostics and the log.
 
 Services (enable, halt, reset_faults) and /diagnostics run in the executor thread and reach the
 core under a lock, between two periods.
+
+A plant fault reaches the core through the plant's typed state (/pkm_plant/state, PlantState.msg
+STATE_FAULT), taken only from the plant's own publisher (plant_core.PublisherGate, fed from the
+graph every 0.5 s); text on /diagnostics faults nothing (issue 9: anyone can publish there).
 """
 
 from __future__ import annotations
@@ -19,19 +24,36 @@ import math
 import threading
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray
-from pkm_interfaces.msg import ControllerState, SingularityMargins, ToolSetpoint, ToolTrajectory
+from pkm_interfaces.msg import ControllerState, PlantState, SingularityMargins, ToolSetpoint, ToolTrajectory
 from pkm_interfaces.srv import Halt, ResetFaults, SetEnabled
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from pkm_controller import controller_core, conversions, diagnostics, machine, parameters, topics, trajectory
-from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_all, take_newest
+from pkm_controller import (
+    controller_core,
+    conversions,
+    diagnostics,
+    machine,
+    parameters,
+    plant_core,
+    topics,
+    trajectory,
+)
+from pkm_controller.nodes._realtime import (
+    PublisherTake,
+    TakenByLoop,
+    graph_endpoints,
+    never_called,
+    take_all,
+    take_newest,
+)
 from pkm_controller.nodes._runner import PkmNode, declare_parameters, run_node
 
 # At most this many commands are handled per period (the rest wait for the next period), so that a
 # burst cannot stretch one period.
 _MAX_COMMANDS_PER_PERIOD = 50
+# The publishers of the plant state are looked up in the graph this often (s).
+_GRAPH_CHECK_PERIOD_S = 0.5
 
 
 class ControllerNode(PkmNode):
@@ -68,7 +90,6 @@ class ControllerNode(PkmNode):
         self.core = controller_core.ControllerCore(self.config, self.geometry, base_frame=topics.BASE_FRAME)
         self.last_state: controller_core.ControllerState | None = None
         self.last_now_ns = 0
-        self._plant_fault = ""
         self.rate_check = diagnostics.FrequencyStatus(rate, rate)
 
         stream = conversions.qos_profile(topics.STREAM_QOS)  # lossless at the control rate
@@ -86,8 +107,12 @@ class ControllerNode(PkmNode):
         # Only the commanded margins: the watchdog folds a stale measured state into them.
         self.margins_sub = self.create_subscription(SingularityMargins, topics.MARGINS_COMMANDED.name,
                                                     never_called, latest, raw=True, callback_group=loop)
-        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
-                                 conversions.qos_profile(topics.DIAGNOSTICS.qos))
+        self.plant_state_sub = self.create_subscription(PlantState, topics.PLANT_STATE.name, never_called,
+                                                        latest, raw=True, callback_group=loop)
+        self.plant_state_take = PublisherTake(self.plant_state_sub)
+        self.plant_gate = plant_core.PublisherGate(f"{self.get_namespace().rstrip('/')}/{topics.PLANT_NODE}")
+        self._check_publishers()
+        self.create_timer(_GRAPH_CHECK_PERIOD_S, self._check_publishers)
         self.create_service(SetEnabled, topics.CONTROLLER_ENABLE[0], self._on_enable)
         self.create_service(Halt, topics.CONTROLLER_HALT[0], self._on_halt)
         self.create_service(ResetFaults, topics.CONTROLLER_RESET_FAULTS[0], self._on_reset)
@@ -125,8 +150,27 @@ class ControllerNode(PkmNode):
             self._log(event)
 
     def _take_plant_fault(self) -> str:
-        fault, self._plant_fault = self._plant_fault, ""
-        return fault
+        """The fault reason of the newest PlantState of the plant's own publisher ("" when none
+        came or it is not in fault). Each sample in fault faults the core unless it already is:
+        after a reset, a plant still in fault faults the controller again with its next state."""
+        newest = None
+        for data, gid in self.plant_state_take.take_all(_MAX_COMMANDS_PER_PERIOD):
+            if self.plant_gate.admit(gid):
+                newest = data
+        if newest is None:
+            return ""
+        return conversions.plant_fault_from_cdr(newest) or ""
+
+    def _check_publishers(self) -> None:
+        """Who publishes the plant state (executor thread, 2 Hz)."""
+        if self.plant_gate.update_graph(graph_endpoints(self, topics.PLANT_STATE.name)) and \
+                self.plant_gate.foreign:
+            self.get_logger().warning(f"foreign publisher(s) on {topics.PLANT_STATE.name} ignored: "
+                                      f"{', '.join(self.plant_gate.foreign)}")
+
+    def close(self) -> None:
+        """Free the take buffer (the loop has stopped; called before destroy_node)."""
+        self.plant_state_take.close()
 
     def _log(self, event: controller_core.Event) -> None:
         # rclpy fixes the severity per call site: one call per severity.
@@ -146,15 +190,6 @@ class ControllerNode(PkmNode):
         with self.lock:
             self.config = dataclasses.replace(self.config, **changes)
             self.core.config = self.config
-
-    def _on_diagnostics(self, msg: Any) -> None:
-        # Each ERROR report of the plant is handed to the core once (it faults unless already
-        # faulted): after a reset, a plant still in fault faults the controller again with its
-        # next report, and a report sent before the reset does not.
-        for status in msg.status:
-            if status.name.startswith(f"{topics.PLANT_NODE}:") and \
-                    conversions.diagnostic_level(status.level) == diagnostics.ERROR:
-                self._plant_fault = status.message
 
     def _on_enable(self, request: Any, response: Any) -> Any:
         with self.lock:

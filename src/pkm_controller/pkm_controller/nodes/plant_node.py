@@ -10,10 +10,21 @@ rotation by beta about j = (cos psi, sin psi, 0)) from direct kinematics of the 
 both as CDR bytes stamped with the model time.
 
 Faults: a following error beyond its bound latches a fault naming the axis; the plant then stops
-all axes in a controlled way and holds, and reports ERROR on /diagnostics ("pkm_plant: axes",
-published at once on a new fault) until /pkm_plant/reset_faults clears it. Commands older than
-command_timeout_s bring the axes to a controlled stop. Fault injection by parameters, settable at
-run time: lost_feedback (joint_states carry NaN positions), stuck_axis (-1 none, 0..2), noise_std (m).
+all axes in a controlled way and holds, and reports it on /pkm_plant/state (PlantState.msg
+STATE_FAULT: how the controller learns of it; 10 Hz and at once on a change) and as ERROR on
+/diagnostics ("pkm_plant: axes", for people) until /pkm_plant/reset_faults clears it. Commands
+older than command_timeout_s bring the axes to a controlled stop. When the controller's state
+(/pkm_controller/controller_state, taken by the loop) shows MODE_FAULT, the plant drops its queued
+commands, refuses new ones and brakes to rest until the controller leaves its fault (issue 9: the
+plant never works through a backlog of old commands after a fault).
+
+One owner: the plant executes joint commands only from its controller's publisher. Every taken
+sample names its publisher (`_realtime.PublisherTake`); `plant_core.PublisherGate`, fed the
+topic's publishers from the graph every graph_check_period_s, admits the controller's and refuses
+the others, which are named on PlantState and /diagnostics ("pkm_plant: command source").
+
+Fault injection by parameters, settable at run time: lost_feedback (joint_states carry NaN
+positions), stuck_axis (-1 none, 0..2), noise_std (m).
 """
 
 from __future__ import annotations
@@ -24,6 +35,7 @@ import threading
 from typing import Any
 
 from geometry_msgs.msg import PoseStamped
+from pkm_interfaces.msg import ControllerState, PlantState
 from pkm_interfaces.srv import ResetFaults
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -38,8 +50,15 @@ from pkm_controller import (
     plant_model,
     topics,
 )
-from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_all
+from pkm_controller.nodes._realtime import PublisherTake, TakenByLoop, graph_endpoints, never_called
 from pkm_controller.nodes._runner import PkmNode, declare_parameters, run_node
+
+# The plant's state is published at this rate (Hz) and at once on a change.
+_STATE_RATE_HZ = 10.0
+# The publishers of the command topics are looked up in the graph this often (s).
+GRAPH_CHECK_PERIOD_S = 0.5
+# At most this many controller states are taken per period (the newest counts).
+_MAX_STATES_PER_PERIOD = 20
 
 
 class PlantNode(PkmNode):
@@ -99,12 +118,34 @@ class PlantNode(PkmNode):
         self.joint_pub = self.create_publisher(JointState, topics.JOINT_STATES.name, stream)
         self.pose_pub = self.create_publisher(PoseStamped, topics.TOOL_POSE.name, stream)
         # Every command is replayed in time order: the deep stream queue, taken by the loop.
+        loop = TakenByLoop()
         self.command_sub = self.create_subscription(JointTrajectory, topics.JOINT_COMMANDS.name, never_called,
-                                                    stream, raw=True, callback_group=TakenByLoop())
+                                                    stream, raw=True, callback_group=loop)
+        # The controller's mode: FAULT stops the plant (newest sample only).
+        self.controller_state_sub = self.create_subscription(
+            ControllerState, topics.CONTROLLER_STATE.name, never_called,
+            conversions.qos_profile(conversions.CONTROL_INPUT_QOS), raw=True, callback_group=loop)
+        self.command_take = PublisherTake(self.command_sub)
+        self.controller_state_take = PublisherTake(self.controller_state_sub)
+        namespace = self.get_namespace().rstrip("/")
+        controller = f"{namespace}/{topics.CONTROLLER_NODE}"
+        self.command_gate = plant_core.PublisherGate(controller)
+        self.controller_state_gate = plant_core.PublisherGate(controller)
+        if not self.command_take.available:
+            self.get_logger().warning("librcl not loadable: the publisher of each joint command cannot be "
+                                      "checked; foreign publishers are only reported")
+        self.state_pub = self.create_publisher(PlantState, topics.PLANT_STATE.name,
+                                               conversions.qos_profile(topics.PLANT_STATE.qos))
+        self.state_every = max(1, round(1.0 / (_STATE_RATE_HZ * (1.0 / min(publish_rate, rate)))))
+        self.periods = 0
+        self.published_key: tuple[Any, ...] | None = None
+        self.create_timer(GRAPH_CHECK_PERIOD_S, self._check_publishers)
         self.create_service(ResetFaults, topics.PLANT_RESET_FAULTS[0], self._on_reset)
         self.updater = diagnostics.Updater(self, hardware_id=f"pkm/{self.geometry.name}/axes")
         self.updater.add("axes", self._diag_axes)
         self.updater.add("servo loop", self._diag_loop)
+        self.updater.add("command source", self._diag_source)
+        self._check_publishers()
         self.period_s = 1.0 / min(publish_rate, rate)  # the loop's period
         start = tuple(round(v, 5) for v in ik.joints)
         self.get_logger().info(f"plant rate {rate:g} Hz (publishing at {min(publish_rate, rate):g} Hz), "
@@ -121,6 +162,24 @@ class PlantNode(PkmNode):
             self.model.set_faults(self.faults)
         self.get_logger().warning(f"fault injection now {self.faults}")
 
+    def close(self) -> None:
+        """Free the take buffers (the loop has stopped; called before destroy_node)."""
+        self.command_take.close()
+        self.controller_state_take.close()
+
+    def _check_publishers(self) -> None:
+        """Who publishes joint commands and controller states (executor thread, 2 Hz)."""
+        self.controller_state_gate.update_graph(graph_endpoints(self, topics.CONTROLLER_STATE.name))
+        if self.command_gate.update_graph(graph_endpoints(self, topics.JOINT_COMMANDS.name)):
+            gate = self.command_gate
+            if gate.foreign:
+                self.get_logger().warning(
+                    f"foreign publisher(s) on {topics.JOINT_COMMANDS.name}: {', '.join(gate.foreign)}: "
+                    f"their commands are refused; executing only {gate.owner_name}'s")
+            else:
+                self.get_logger().info(f"joint commands from {gate.owner or '(no controller yet)'}")
+            self.updater.force_update()
+
     def _on_reset(self, request: Any, response: Any) -> Any:
         with self.lock:
             ok, message = self.model.reset_faults()
@@ -135,7 +194,23 @@ class PlantNode(PkmNode):
         """Queue the commands that arrived, run the model to now, publish the measured state."""
         self.rate_check.tick()
         scheduler = self.scheduler
-        for data in take_all(self.command_sub):
+        # The controller's mode first: a fault refuses this period's commands too.
+        newest_state = None
+        for data, gid in self.controller_state_take.take_all(_MAX_STATES_PER_PERIOD):
+            if self.controller_state_gate.admit(gid):
+                newest_state = data
+        if newest_state is not None:
+            fault = conversions.controller_fault_from_cdr(newest_state)
+            if fault is not None and fault != scheduler.controller_fault:
+                with self.lock:
+                    scheduler.set_controller_fault(fault)
+                if fault:
+                    self.get_logger().warning(f"controller in fault ({fault}): queued commands dropped, "
+                                              "braking to rest")
+        gate = self.command_gate
+        for data, gid in self.command_take.take_all():
+            if not gate.admit(gid):
+                continue
             command = conversions.joint_command_from_cdr(data)
             if command is None:
                 self.get_logger().warning("unusable joint command ignored (missing joints or non-finite)",
@@ -162,20 +237,35 @@ class PlantNode(PkmNode):
                                                          state.efforts))
         if state.feedback_valid and state.pose is not None and all(math.isfinite(v) for v in state.pose):
             self.pose_pub.publish(self.pose_encoder.encode(stamp_ns, state.pose))
+        self._publish_state(stamp_ns)
+
+    def _publish_state(self, stamp_ns: int) -> None:
+        """PlantState at _STATE_RATE_HZ, and at once when what it says changes."""
+        self.periods += 1
+        status = self.scheduler.status()
+        gate = self.command_gate
+        key = (status.mode, status.fault, status.reason, gate.owner, gate.foreign)
+        if key == self.published_key and self.periods % self.state_every:
+            return
+        self.published_key = key
+        age = self.scheduler.sim_t - self.scheduler.command_t
+        self.state_pub.publish(conversions.plant_state_cdr(
+            stamp_ns, status, controller=gate.owner, foreign_publishers=gate.foreign,
+            foreign_commands_refused=gate.refused, command_age_s=age))
 
     def _diag_axes(self, status: diagnostics.StatusBuilder) -> None:
         state = self.scheduler.state
         if state is None:
             status.summary(diagnostics.STALE, "not started")
             return
-        status.summary(diagnostics.OK, "axes ok")
-        if state.faults:
-            status.summary(diagnostics.ERROR, "; ".join(reason for _, reason in state.faults)
-                           + " (clear the cause, then ./pkm reset)")
-        elif not state.feedback_valid:
-            status.summary(diagnostics.ERROR, "feedback lost (fault injection)")
-        elif state.stopping:
-            status.summary(diagnostics.WARN, "commands stale: controlled stop (is pkm_controller running?)")
+        plant = self.scheduler.status()
+        if plant.mode == plant_core.PlantMode.FAULT:
+            status.summary(diagnostics.ERROR, plant.reason + (" (clear the cause, then ./pkm reset)"
+                                                              if state.faults else ""))
+        elif plant.mode == plant_core.PlantMode.STOPPING:
+            status.summary(diagnostics.WARN, plant.reason)
+        else:
+            status.summary(diagnostics.OK, "axes ok")
         age = self.scheduler.sim_t - self.scheduler.command_t
         status.add("command age [s]", round(age, 4) if math.isfinite(age) else "never")
         for name, pos, vel, err, eff in zip(topics.JOINT_NAMES, state.positions, state.velocities,
@@ -188,10 +278,27 @@ class PlantNode(PkmNode):
         status.add("noise std [m]", self.faults.noise_std)
         status.add("lost feedback", self.faults.lost_feedback)
 
+    def _diag_source(self, status: diagnostics.StatusBuilder) -> None:
+        gate = self.command_gate
+        if gate.foreign:
+            status.summary(diagnostics.WARN, f"foreign publisher(s) of joint commands refused: "
+                                             f"{', '.join(gate.foreign)}")
+        elif not gate.owner:
+            status.summary(diagnostics.WARN, f"no {gate.owner_name} publishing joint commands")
+        else:
+            status.summary(diagnostics.OK, f"joint commands from {gate.owner}")
+        status.add("controller", gate.owner or "none")
+        status.add("foreign publishers", ", ".join(gate.foreign) or "none")
+        status.add("foreign commands refused [-]", gate.refused)
+        status.add("unverified commands dropped [-]", gate.unverified)
+        status.add("publisher check", "per sample (GID)" if self.command_take.available else "graph only")
+
     def _diag_loop(self, status: diagnostics.StatusBuilder) -> None:
         self.rate_check.run(status)
         status.add("commands received [-]", self.scheduler.commands)
         status.add("commands queued [-]", self.scheduler.queued)
+        status.add("stale commands superseded [-]", self.scheduler.stale_dropped)
+        status.add("commands refused (controller fault) [-]", self.scheduler.refused)
         loop = getattr(self, "loop_stats", None)
         if loop is not None:
             status.add("periods skipped [-]", loop.skipped)
