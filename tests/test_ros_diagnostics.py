@@ -30,7 +30,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 TASKS = {"Controller": ("pkm_controller", ["control loop", "command"]),
          "Watchdog": ("pkm_watchdog", ["singularity margins", "inputs"]),
-         "Plant": ("pkm_plant", ["axes", "servo loop"]),
+         "Plant": ("pkm_plant", ["axes", "servo loop", "command source"]),
          "Diagnostics": ("pkm_diagnostic_aggregator", ["aggregation"])}
 AGG_ITEMS = {"/PKM", *(f"/PKM/{group}" for group in TASKS),
              *(f"/PKM/{group}/{task}" for group, (_, tasks) in TASKS.items() for task in tasks)}

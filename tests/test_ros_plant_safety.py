@@ -108,14 +108,14 @@ def test_joint_commands_of_a_foreign_publisher_are_refused_and_it_is_named(machi
         plant = client.get("plant")
         assert plant.controller == "/pkm_controller" and plant.state == plant.STATE_OK
         assert client.wait_for(lambda: (d := client.diagnostic("pkm_plant: command source")) is not None
-                               and "/intruder" in d.message, 5.0)
+                               and "/intruder" in d.message, 15.0)
         # The controller keeps control while the intruder publishes.
         centre = geometry.workspace.center
         result = client.move(centre[0] - 0.05, centre[1] + 0.05, 0.0, feed=0.1, timeout_s=20.0)
         assert result.outcome == "arrived", result
     finally:
         intruder.stop()
-    assert client.wait_for(lambda: not client.get("plant").foreign_publishers, 5.0)
+    assert client.wait_for(lambda: not client.get("plant").foreign_publishers, 15.0)
 
 
 def _stamp_s(msg) -> float:

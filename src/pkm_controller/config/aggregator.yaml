@@ -26,7 +26,7 @@ analyzers:
       path: Plant
       startswith: [ 'pkm_plant:' ]
       remove_prefix: [ 'pkm_plant' ]
-      expected: [ 'pkm_plant: axes', 'pkm_plant: servo loop' ]
+      expected: [ 'pkm_plant: axes', 'pkm_plant: servo loop', 'pkm_plant: command source' ]
       timeout: 5.0
     aggregator:
       type: diagnostic_aggregator/GenericAnalyzer
