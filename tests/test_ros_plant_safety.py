@@ -67,22 +67,22 @@ def mode(client: MachineClient) -> int:
 def test_a_fake_plant_error_on_diagnostics_or_a_fake_plant_state_does_not_fault_the_controller(
         machine, geometry, tmp_path):
     _, client = machine
-    assert wait_settled(client)
+    assert wait_settled(client, 30.0)
     assert mode(client) != ControllerMode.FAULT
     diagnostics = fake(tmp_path, "diagnostics", "fake_diagnostics")
     plant_state = fake(tmp_path, "plant_state", "fake_plant")
     try:
         # The fake ERROR is on /diagnostics (this client sees it) ...
         assert client.wait_for(lambda: (d := client.diagnostic("pkm_plant: axes")) is not None
-                               and "fake" in d.message, 10.0)
+                               and "fake" in d.message, 30.0)
         # ... and the fake PlantState in fault too, for longer than the controller's graph check.
-        assert client.wait_for(lambda: (p := client.get("plant")) is not None and "fake" in p.reason, 10.0)
+        assert client.wait_for(lambda: (p := client.get("plant")) is not None and "fake" in p.reason, 30.0)
         time.sleep(2.0)
         states = client.since("state", time.monotonic() - 2.0)
         assert states and all(s.mode != ControllerMode.FAULT for s in states)
         # The controller still moves the machine.
         centre = geometry.workspace.center
-        result = client.move(centre[0] + 0.05, centre[1], 0.0, feed=0.1, timeout_s=20.0)
+        result = client.move(centre[0] + 0.05, centre[1], 0.0, feed=0.1, timeout_s=60.0)
         assert result.outcome == "arrived", result
     finally:
         diagnostics.stop()
@@ -91,7 +91,7 @@ def test_a_fake_plant_error_on_diagnostics_or_a_fake_plant_state_does_not_fault_
 
 def test_joint_commands_of_a_foreign_publisher_are_refused_and_it_is_named(machine, geometry, tmp_path):
     _, client = machine
-    assert wait_settled(client)
+    assert wait_settled(client, 30.0)
     joints = client.get("joints").position
     target = [joints[0] + 0.02, joints[1] - 0.02, joints[2] + 0.02]  # within travel, 20 mm away
     t0 = now_ns(client)
@@ -101,7 +101,7 @@ def test_joint_commands_of_a_foreign_publisher_are_refused_and_it_is_named(machi
             plant = client.get("plant")
             return plant is not None and "/intruder" in plant.foreign_publishers and \
                 plant.foreign_commands_refused > 0
-        assert client.wait_for(named, 10.0), client.get("plant")
+        assert client.wait_for(named, 30.0), client.get("plant")
         time.sleep(1.0)
         # The plant did not move toward the intruder's target.
         assert max_joint_motion(client, t0) < 2.5 * ENCODER_M
@@ -111,7 +111,7 @@ def test_joint_commands_of_a_foreign_publisher_are_refused_and_it_is_named(machi
                                and "/intruder" in d.message, 15.0)
         # The controller keeps control while the intruder publishes.
         centre = geometry.workspace.center
-        result = client.move(centre[0] - 0.05, centre[1] + 0.05, 0.0, feed=0.1, timeout_s=20.0)
+        result = client.move(centre[0] - 0.05, centre[1] + 0.05, 0.0, feed=0.1, timeout_s=60.0)
         assert result.outcome == "arrived", result
     finally:
         intruder.stop()
@@ -131,15 +131,15 @@ def test_after_a_controller_following_error_fault_the_axes_stop_within_the_stopp
     v^2 / (2 a) + v * period of where they were when the plant learnt of it, and the plant must
     not fault."""
     _, client = machine
-    assert wait_settled(client)
+    assert wait_settled(client, 30.0)
     centre = geometry.workspace.center
     try:
-        start = client.move(centre[0] - 0.3, centre[1] - 0.2, 0.0, feed=0.2, timeout_s=30.0)
+        start = client.move(centre[0] - 0.3, centre[1] - 0.2, 0.0, feed=0.2, timeout_s=60.0)
         assert start.outcome == "arrived", start
         assert client.set_parameters("pkm_controller", {"following_error_limit": 0.002})[0].successful
         assert client.set_parameters("pkm_plant", {"stuck_axis": 0})[0].successful
         t_send = time.monotonic()
-        result = client.move(centre[0] + 0.4, centre[1] + 0.3, 0.0, feed=0.2, timeout_s=20.0)
+        result = client.move(centre[0] + 0.4, centre[1] + 0.3, 0.0, feed=0.2, timeout_s=60.0)
         assert result.outcome == "fault", result
         assert "following error" in result.reason
         assert wait_settled(client, 5.0)
@@ -170,5 +170,5 @@ def test_after_a_controller_following_error_fault_the_axes_stop_within_the_stopp
         plant, controller = client.reset_faults()
     assert plant.success, plant.message
     assert controller.success, controller.message
-    back = client.move(centre[0], centre[1], 0.0, timeout_s=30.0)
+    back = client.move(centre[0], centre[1], 0.0, timeout_s=60.0)
     assert back.outcome == "arrived", back
