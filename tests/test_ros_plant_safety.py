@@ -137,11 +137,14 @@ def test_after_a_controller_following_error_fault_the_axes_stop_within_the_stopp
         start = client.move(centre[0] - 0.3, centre[1] - 0.2, 0.0, feed=0.2, timeout_s=60.0)
         assert start.outcome == "arrived", start
         assert client.set_parameters("pkm_controller", {"following_error_limit": 0.002})[0].successful
-        assert client.set_parameters("pkm_plant", {"stuck_axis": 0})[0].successful
+        # A long fast move; at full speed rho1 sticks (fault injection), so that the controller's
+        # following error passes its 2 mm bound within a few periods, at speed.
         t_send = time.monotonic()
-        result = client.move(centre[0] + 0.4, centre[1] + 0.3, 0.0, feed=0.2, timeout_s=60.0)
-        assert result.outcome == "fault", result
-        assert "following error" in result.reason
+        client.send_setpoint(centre[0] + 0.4, centre[1] + 0.3, 0.0, feed=0.2)
+        assert client.wait_for(lambda: max(abs(v) for v in client.get("joints").velocity) > 0.1, 30.0)
+        assert client.set_parameters("pkm_plant", {"stuck_axis": 0})[0].successful
+        assert client.wait_for(lambda: mode(client) == ControllerMode.FAULT, 30.0)
+        assert "following error" in client.get("state").reason, client.get("state").reason
         assert wait_settled(client, 5.0)
         time.sleep(0.3)
         plant_states = client.since("plant", t_send)
