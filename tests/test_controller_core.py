@@ -148,7 +148,7 @@ def test_a_trajectory_reaches_each_waypoint_no_earlier_than_its_time() -> None:
     (setpoint(0.0, 0.0, 1.2), CommandStatus.REFUSED_OUTSIDE_WORKSPACE, "beta range"),
     (setpoint(0.0, 0.936, 0.0), CommandStatus.REFUSED_SINGULARITY, "halt threshold"),
     (setpoint(0.0, 0.0, 0.0, feed=-1.0), CommandStatus.REFUSED_NON_FINITE, "feed_rate"),
-    (trajectory_command([]), CommandStatus.REFUSED_NON_FINITE, "no points"),
+    (trajectory_command([]), CommandStatus.REFUSED_EMPTY, "no waypoints"),
     (trajectory_command([(0.5, 0.1, 0.0, 0.0, 0.0), (1.0, 0.9, 0.9, 0.0, 0.0)]),
      CommandStatus.REFUSED_OUTSIDE_WORKSPACE, "waypoint 1"),
 ])

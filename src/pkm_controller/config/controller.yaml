@@ -22,5 +22,7 @@ pkm_controller:
     arrival_tolerance: 1.0e-6     # m or rad
     blend_tolerance: 5.0e-4       # m; a streamed trajectory blends through intermediate waypoints within this (G64-like); 0 = exact stop at each (G61)
     lookahead_s: 0.02             # s, horizon of the own monitor's look-ahead pose (at the reference's speed)
+    max_trajectory_points: 100000 # waypoints; a longer ToolTrajectory is refused (REFUSED_TOO_LARGE)
+    intake_points_per_period: 50  # command points checked per period (~15 us each): a 100 000-point trajectory is taken in 2000 periods (4 s at 500 Hz)
     diagnostic_updater:
       period: 1.0                 # s, /diagnostics

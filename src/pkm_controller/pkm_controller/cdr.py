@@ -79,6 +79,7 @@ __all__ = [
     "ToolSetpointData",
     "ToolSetpointEncoder",
     "ToolTrajectoryData",
+    "ToolTrajectoryView",
     "ToolWaypointData",
     "decode_controller_state",
     "decode_joint_state",
@@ -94,6 +95,7 @@ __all__ = [
     "encode_singularity_margins",
     "encode_tool_setpoint",
     "encode_tool_trajectory",
+    "open_tool_trajectory",
 ]
 
 CDR_LE_HEADER = b"\x00\x01\x00\x00"
@@ -425,6 +427,7 @@ class ControllerStateEncoder:
             layout.sequence("d", count)
         layout.primitives("d", 4 * 3)  # reference_tool, feedback_tool, error_tool, goal_tool
         layout.primitives("B", 2)  # mode, status
+        layout.primitives("i")  # refused_index
         layout.string(key[4])  # reason
         layout.time()  # last_command_stamp
         layout.primitives("?")  # arrived
@@ -437,10 +440,12 @@ class ControllerStateEncoder:
                reference_velocities: Sequence[float], feedback_positions: Sequence[float],
                error_positions: Sequence[float], reference_tool: Sequence[float],
                feedback_tool: Sequence[float], error_tool: Sequence[float], goal_tool: Sequence[float],
-               mode: int, status: int, reason: str, last_command_stamp_ns: int, arrived: bool) -> bytes:
+               mode: int, status: int, reason: str, last_command_stamp_ns: int, arrived: bool,
+               refused_index: int = -1) -> bytes:
         """CDR of a ControllerState stamped `stamp_ns` (ns since the epoch). Joint values in m and
         m/s in joint_names order; the *_tool triples are (x m, y m, beta rad); mode and status are
-        the uint8 constants of ControllerState.msg; last_command_stamp_ns in ns since the epoch."""
+        the uint8 constants of ControllerState.msg; last_command_stamp_ns in ns since the epoch;
+        refused_index: the refused waypoint (-1: none)."""
         try:
             reason_bytes = self._strings.get(reason)
             key = (len(reference_positions), len(reference_velocities), len(feedback_positions),
@@ -453,7 +458,7 @@ class ControllerStateEncoder:
                 key[0], *reference_positions, key[1], *reference_velocities,
                 key[2], *feedback_positions, key[3], *error_positions,
                 *reference_tool, *feedback_tool, *error_tool, *goal_tool,
-                mode, status, reason_bytes, command_sec, command_nanosec, arrived)
+                mode, status, refused_index, reason_bytes, command_sec, command_nanosec, arrived)
         except (struct.error, TypeError, UnicodeEncodeError) as error:
             raise _encoding_error("pkm_interfaces/ControllerState", error) from error
 
@@ -573,7 +578,8 @@ def encode_controller_state(*, stamp_ns: int, frame_id: str, joint_names: Sequen
                             feedback_positions: Sequence[float], error_positions: Sequence[float],
                             reference_tool: Sequence[float], feedback_tool: Sequence[float],
                             error_tool: Sequence[float], goal_tool: Sequence[float], mode: int,
-                            status: int, reason: str, last_command_stamp_ns: int, arrived: bool) -> bytes:
+                            status: int, reason: str, last_command_stamp_ns: int, arrived: bool,
+                            refused_index: int = -1) -> bytes:
     """CDR of a pkm_interfaces/ControllerState, one keyword per field (header as stamp_ns and
     frame_id, last_command_stamp as last_command_stamp_ns); see ControllerStateEncoder.encode."""
     return _controller_state_encoder(frame_id, tuple(joint_names)).encode(
@@ -581,7 +587,7 @@ def encode_controller_state(*, stamp_ns: int, frame_id: str, joint_names: Sequen
         feedback_positions=feedback_positions, error_positions=error_positions,
         reference_tool=reference_tool, feedback_tool=feedback_tool, error_tool=error_tool,
         goal_tool=goal_tool, mode=mode, status=status, reason=reason,
-        last_command_stamp_ns=last_command_stamp_ns, arrived=arrived)
+        last_command_stamp_ns=last_command_stamp_ns, arrived=arrived, refused_index=refused_index)
 
 
 def encode_singularity_margins(*, stamp_ns: int, frame_id: str, source: str, x: float, y: float,
@@ -730,6 +736,7 @@ class ControllerStateData:
     reason: str
     last_command_stamp_ns: int
     arrived: bool
+    refused_index: int = -1
 
 
 @dataclass(frozen=True, slots=True)
@@ -768,6 +775,7 @@ class _Unpackers:
     def __init__(self, byte_order: str) -> None:
         self.byte_order = byte_order
         self.uint32 = struct.Struct(byte_order + "I")
+        self.int32 = struct.Struct(byte_order + "i")
         self.time = struct.Struct(byte_order + "iI")
         self.uint8 = struct.Struct(byte_order + "B")
         self.int8 = struct.Struct(byte_order + "b")
@@ -928,6 +936,13 @@ class _Reader:
         self.position += 2
         return first, second
 
+    def int32(self) -> int:
+        position = self.position
+        position += -position & 3
+        value: int = self._unpack.int32.unpack_from(self._data, position)[0]
+        self.position = position + 4
+        return value
+
     def int8(self) -> int:
         value: int = self._unpack.int8.unpack_from(self._data, self.position)[0]
         self.position += 1
@@ -1065,6 +1080,79 @@ def decode_tool_trajectory(data: Buffer) -> ToolTrajectoryData:
         raise _decoding_error("pkm_interfaces/ToolTrajectory", error) from error
 
 
+WaypointRecord = tuple[int, int, float, float, float, float]
+"""One ToolWaypoint as a ToolTrajectoryView reads it: (time_from_start sec, nanosec, x m, y m,
+beta rad, feed_rate m/s)."""
+
+
+class ToolTrajectoryView:
+    """A pkm_interfaces/ToolTrajectory whose waypoints are unpacked on demand, a slice at a time.
+
+    `open_tool_trajectory` reads the header and the waypoint count and checks that all the
+    waypoints fit in the bytes (so `records` never fails); `records(start, stop)` then unpacks
+    only waypoints [start, stop). Why: decoding 100 000 waypoints at once takes 0.2-0.5 s here,
+    which a control period cannot spend; the controller's intake reads a bounded slice per
+    period. The view keeps a reference to the message's bytes until it is dropped."""
+
+    __slots__ = ("_base", "_data", "_head", "_record", "count", "frame_id", "stamp_ns")
+
+    def __init__(self, reader: _Reader, stamp_ns: int, frame_id: str, count: int) -> None:
+        self.stamp_ns = stamp_ns
+        self.frame_id = frame_id
+        self.count = count
+        self._data = reader._data
+        # Leading records whose layout depends on their offset (at most one: the padding before
+        # the first float64), then one regular layout for all the others.
+        self._head: list[WaypointRecord] = []
+        record = reader._unpack.waypoint(0)
+        while len(self._head) < count:
+            position = reader.position
+            offset = position - _HEADER_SIZE
+            record = reader._unpack.waypoint(offset)
+            if (offset + record.size) % 8 == offset % 8:
+                break
+            if position + record.size > reader._end:
+                raise reader._truncated("a ToolWaypoint", record.size, position)
+            self._head.append(record.unpack_from(self._data, position))
+            reader.position = position + record.size
+        self._record = record
+        self._base = reader.position
+        left = count - len(self._head)
+        if self._base + record.size * left > reader._end:
+            raise reader._truncated(f"{left} ToolWaypoints", record.size * left, self._base)
+
+    def __len__(self) -> int:
+        return self.count
+
+    def records(self, start: int, stop: int) -> list[WaypointRecord]:
+        """Waypoints [start, stop) (clamped to [0, count]) as WaypointRecord tuples."""
+        start, stop = max(0, start), min(self.count, stop)
+        if start >= stop:
+            return []
+        head = len(self._head)
+        out = self._head[start:min(stop, head)]
+        first, last = max(start, head) - head, stop - head
+        if last > first:
+            size = self._record.size
+            view = memoryview(self._data)[self._base + first * size:self._base + last * size]
+            out.extend(self._record.iter_unpack(view))
+        return out
+
+
+def open_tool_trajectory(data: Buffer) -> ToolTrajectoryView:
+    """A pkm_interfaces/ToolTrajectory's header and waypoint count, its waypoints left packed
+    (see ToolTrajectoryView); raises CdrError on bytes that cannot hold them."""
+    try:
+        reader = _Reader(data)
+        stamp_ns = reader.time_ns()
+        frame_id = reader.memoized(_TOOL_TRAJECTORY_FRAME, _read_frame_id)
+        count = reader.uint32()
+        reader._check_count(count, _MIN_WAYPOINT_SIZE, "ToolWaypoints")
+        return ToolTrajectoryView(reader, stamp_ns, frame_id, count)
+    except _DECODING_ERRORS as error:
+        raise _decoding_error("pkm_interfaces/ToolTrajectory", error) from error
+
+
 def decode_controller_state(data: Buffer) -> ControllerStateData:
     """A pkm_interfaces/ControllerState from its CDR bytes."""
     try:
@@ -1077,6 +1165,7 @@ def decode_controller_state(data: Buffer) -> ControllerStateData:
         error_positions = reader.double_sequence()
         tools = reader.doubles(12)
         mode, status = reader.uint8_pair()
+        refused_index = reader.int32()
         reason = reader.string()
         last_command_stamp_ns = reader.time_ns()
         arrived = reader.boolean()
@@ -1084,7 +1173,8 @@ def decode_controller_state(data: Buffer) -> ControllerStateData:
             stamp_ns, frame_id, joint_names, reference_positions, reference_velocities,
             feedback_positions, error_positions, (tools[0], tools[1], tools[2]),
             (tools[3], tools[4], tools[5]), (tools[6], tools[7], tools[8]),
-            (tools[9], tools[10], tools[11]), mode, status, reason, last_command_stamp_ns, arrived)
+            (tools[9], tools[10], tools[11]), mode, status, reason, last_command_stamp_ns, arrived,
+            refused_index)
     except _DECODING_ERRORS as error:
         raise _decoding_error("pkm_interfaces/ControllerState", error) from error
 

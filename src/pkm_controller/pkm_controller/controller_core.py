@@ -9,8 +9,12 @@ made-up clock in one process.
 
 One period, as named steps (see `update`):
 1. read inputs: feedback (direct kinematics once), watchdog verdict, plant fault;
-2. accept commands: each new setpoint or trajectory is validated in arrival order (frame, stamp
-   age, feed, every point through safety.check_setpoint); a refusal holds the machine;
+2. accept commands: each new setpoint or trajectory is judged at arrival, in arrival order
+   (enabled, fault, empty, size, frame, stamp age); then its points are checked by the intake, at
+   most intake_points_per_period per period (feed, times strictly increasing, every pose through
+   safety.check_pose), so that a 100 000-waypoint trajectory spreads over periods instead of
+   stretching one; meanwhile the current motion goes on. A checked command is handed over to the
+   limiter; a refusal holds the machine and names the waypoint (refused_index);
 3. fault checks: stale feedback holds; the following error against the reference that was in
    force at the feedback's stamp faults (LinuxCNC: beyond the bound motion stops, the joint is
    named);
@@ -41,11 +45,11 @@ from pkm_controller.safety import (
     MessageEnum,
     WatchdogConfig,
     WatchdogStatus,
+    check_command_header,
     check_pose,
-    check_setpoint,
     combined_margin,
 )
-from pkm_controller.trajectory import CartesianLimiter, LimiterConfig, LimiterStep, Waypoint
+from pkm_controller.trajectory import CartesianLimiter, LimiterConfig, LimiterStep, PackedWaypoints
 
 MIN_SCALE = 0.02
 """A velocity scale below this counts as a halt: the watchdog's scale falls linearly to 0 at the
@@ -84,12 +88,14 @@ class CommandPoint:
 @dataclass(frozen=True, slots=True)
 class Command:
     """A tool setpoint (one point) or trajectory (its waypoints) as it arrived.
-    stamp_ns: header stamp (0 = "now", as `ros2 topic pub` sends); frame_id: header frame."""
+    stamp_ns: header stamp (0 = "now", as `ros2 topic pub` sends); frame_id: header frame.
+    points: any sequence; the intake reads it a slice at a time (the node passes one that unpacks
+    only the slice asked for, conversions.PackedCommandPoints)."""
 
     kind: CommandKind
     stamp_ns: int
     frame_id: str
-    points: tuple[CommandPoint, ...]
+    points: Sequence[CommandPoint]
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,7 +139,10 @@ class ControllerConfig:
     catches up at most this much limiter time (s); beyond, the reference slows down in real time
     instead of jumping. history_s: how long references are kept for the time-aligned following
     error (s). lookahead_s: horizon of the look-ahead pose of the own monitor (s, at the
-    reference's speed; at least 1 mm).
+    reference's speed; at least 1 mm). max_trajectory_points: a trajectory with more waypoints
+    is refused (REFUSED_TOO_LARGE). intake_points_per_period: the most command points checked in
+    one period (each costs about 15 us here: check_pose and unpacking), so a trajectory of N
+    waypoints is accepted after ceil(N / this) periods.
     """
 
     period_s: float = 0.002
@@ -147,6 +156,8 @@ class ControllerConfig:
     max_catch_up_s: float = 0.01
     history_s: float = 2.0
     lookahead_s: float = 0.02
+    max_trajectory_points: int = 100_000
+    intake_points_per_period: int = 50
     limiter: LimiterConfig = field(default_factory=LimiterConfig)
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
 
@@ -160,6 +171,10 @@ class ControllerConfig:
         for name, value in positive.items():
             if not (math.isfinite(value) and value > 0.0):
                 raise errors.ConfigError(f"controller {name} = {value!r}: must be a finite number > 0")
+        for name, count in (("max_trajectory_points", self.max_trajectory_points),
+                            ("intake_points_per_period", self.intake_points_per_period)):
+            if not (isinstance(count, int) and count >= 1):
+                raise errors.ConfigError(f"controller {name} = {count!r}: must be an integer >= 1")
         if abs(self.limiter.period_s - self.period_s) > 1e-12:
             raise errors.ConfigError(f"limiter period {self.limiter.period_s} s differs from the "
                                      f"control period {self.period_s} s")
@@ -172,7 +187,8 @@ class ControllerState:
     reference_joints (m), joint_velocities (m/s): the command of this period; feedback_joints (m);
     error_joints: reference at the feedback's stamp minus feedback (m); reference_tool,
     feedback_tool, error_tool, goal_tool: (x m, y m, beta rad); mode, status, reason; the stamp of
-    the last command handled (ns) and whether the machine has arrived.
+    the last command handled (ns) and whether the machine has arrived; refused_index: the
+    refused waypoint of a trajectory (-1: none, or the refusal is not about one waypoint).
     """
 
     stamp_ns: int
@@ -189,6 +205,7 @@ class ControllerState:
     reason: str
     last_command_stamp_ns: int
     arrived: bool
+    refused_index: int = -1
 
 
 @dataclass(frozen=True, slots=True)
@@ -212,6 +229,20 @@ _NAN3: Vec3 = (math.nan, math.nan, math.nan)
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
 
+@dataclass(slots=True)
+class _Intake:
+    """A command judged at arrival whose points are being checked, a slice per period.
+    arrival_ns: the period it arrived in; checked: points checked so far; path: the checked
+    waypoints of a trajectory (columns, see trajectory.PackedWaypoints); last_time_s: the time of
+    the last checked waypoint (s)."""
+
+    command: Command
+    arrival_ns: int
+    checked: int = 0
+    path: PackedWaypoints = field(default_factory=PackedWaypoints)
+    last_time_s: float = -math.inf
+
+
 class ControllerCore:
     """The IK controller (see the module docstring). Not thread-safe: one caller at a time."""
 
@@ -226,6 +257,8 @@ class ControllerCore:
         self.command_status = CommandStatus.OK
         self.command_reason = ""
         self.last_command_stamp_ns = 0
+        self.refused_index = -1  # the refused waypoint of the last command (-1: none)
+        self._intake: _Intake | None = None  # the command whose points are being checked
         self.motion_mode = ControllerMode.HOLD
         self.halt_reason = ""  # why the scale is 0 this period ("" = not halted)
         self.refusals = 0
@@ -260,6 +293,7 @@ class ControllerCore:
 
     def halt(self) -> str:
         """Stop the current motion: decelerate to rest and hold."""
+        self._intake = None  # a trajectory still being checked must not start after the halt
         if self.limiter is not None:
             self.limiter.hold()
         self.goal = self.reference
@@ -286,6 +320,7 @@ class ControllerCore:
             return ControllerOutputs(None, tuple(self._events))
         for command in inputs.commands:
             self._accept_command(now_ns, command)
+        self._continue_intake(now_ns)
         feedback_stale = self._check_faults(now_ns)
         scale = self._compose_scale(now_ns, feedback_stale)
         self._next_command(now_ns, scale, feedback_stale)
@@ -331,50 +366,121 @@ class ControllerCore:
     # 2. commands ----------------------------------------------------------------------------
 
     def _accept_command(self, now_ns: int, command: Command) -> None:
+        """Judge a command at its arrival (what does not need its points: enabled, fault, size,
+        frame, stamp age) and start its intake; it replaces a command still in intake, as a new
+        command replaces the current motion. O(1): the points are read by _continue_intake."""
         assert self.limiter is not None
+        self._intake = None
         if not self.enabled:
             self._refuse(command, CommandStatus.REFUSED_DISABLED, "motion is disabled (call enable)")
             return
         if self.fault_reason:
             self._refuse(command, CommandStatus.FAULT, f"faulted: {self.fault_reason} (call reset_faults)")
             return
-        if not command.points:
-            self._refuse(command, CommandStatus.REFUSED_NON_FINITE, "trajectory has no points")
+        count = len(command.points)
+        if count == 0:
+            self._refuse(command, CommandStatus.REFUSED_EMPTY, f"{command.kind.value} has no waypoints")
             return
+        limit = self.config.max_trajectory_points
+        if count > limit:
+            self._refuse(command, CommandStatus.REFUSED_TOO_LARGE,
+                         f"{command.kind.value} of {count} waypoints: more than max_trajectory_points "
+                         f"= {limit}; send it in pieces")
+            return
+        # The stamp is judged now, at arrival: checking the points may take many periods.
         age = None if command.stamp_ns == 0 else (now_ns - command.stamp_ns) * 1e-9
+        header = check_command_header(frame_id=command.frame_id, expected_frame=self.base_frame,
+                                      stamp_age_s=age, max_age_s=self.config.command_timeout_s)
+        if header.status != CommandStatus.OK:
+            self._refuse(command, header.status, header.reason)
+            return
+        self._intake = _Intake(command, now_ns)
+
+    def _continue_intake(self, now_ns: int) -> None:
+        """Check at most intake_points_per_period points of the command in intake (feed, times,
+        pose); hand it over to the limiter once all are checked."""
+        intake = self._intake
+        if intake is None:
+            return
+        command = intake.command
+        if self.fault_reason:  # faulted while in intake
+            self._intake = None
+            self._refuse(command, CommandStatus.FAULT, f"faulted: {self.fault_reason} (call reset_faults)")
+            return
+        if not self.enabled:  # disabled while in intake
+            self._intake = None
+            self._refuse(command, CommandStatus.REFUSED_DISABLED, "motion is disabled (call enable)")
+            return
         trajectory = command.kind is CommandKind.TRAJECTORY
-        for index, point in enumerate(command.points):
-            where = f"waypoint {index}: " if trajectory else ""
-            # The feed is an input too: refused here, so that no bad value reaches the limiter.
-            if not (math.isfinite(point.feed) and point.feed >= 0.0):
-                self._refuse(command, CommandStatus.REFUSED_NON_FINITE,
-                             where + f"feed_rate = {point.feed!r} m/s: must be finite and >= 0")
+        start = intake.checked
+        stop = min(len(command.points), start + self.config.intake_points_per_period)
+        for index, point in enumerate(command.points[start:stop], start):
+            problem = self._point_problem(intake, point, trajectory)
+            if problem is not None:
+                self._intake = None
+                status, reason = problem
+                if trajectory:
+                    self._refuse(command, status, f"waypoint {index}: {reason}", index)
+                else:
+                    self._refuse(command, status, reason)
                 return
-            if trajectory and not math.isfinite(point.time_from_start_s):
-                self._refuse(command, CommandStatus.REFUSED_NON_FINITE,
-                             where + f"time_from_start = {point.time_from_start_s!r} s is not finite")
-                return
-            verdict = check_setpoint(
-                self.geometry, point.x, point.y, point.beta, frame_id=command.frame_id,
-                expected_frame=self.base_frame, stamp_age_s=age, max_age_s=self.config.command_timeout_s,
-                watchdog=self.config.watchdog)
-            if verdict.status != CommandStatus.OK:
-                self._refuse(command, verdict.status, where + verdict.reason)
-                return
-        last = command.points[-1]
+            if trajectory:
+                intake.path.append(point.time_from_start_s, point.x, point.y, point.beta, point.feed)
+                intake.last_time_s = point.time_from_start_s
+        intake.checked = stop
+        if stop == len(command.points):
+            self._intake = None
+            self._hand_over(now_ns, intake)
+
+    def _point_problem(self, intake: _Intake, point: CommandPoint,
+                       trajectory: bool) -> tuple[CommandStatus, str] | None:
+        """(status, reason) of a point the machine cannot take, None when it can."""
+        # The feed is an input too: refused here, so that no bad value reaches the limiter.
+        if not (math.isfinite(point.feed) and point.feed >= 0.0):
+            return (CommandStatus.REFUSED_NON_FINITE,
+                    f"feed_rate = {point.feed!r} m/s: must be finite and >= 0")
         if trajectory:
-            self.limiter.set_path([Waypoint(p.time_from_start_s, p.x, p.y, p.beta, p.feed)
-                                   for p in command.points])
+            t = point.time_from_start_s
+            if not math.isfinite(t):
+                return CommandStatus.REFUSED_NON_FINITE, f"time_from_start = {t!r} s is not finite"
+            if t < 0.0:
+                return CommandStatus.REFUSED_TIMING, f"time_from_start = {t:.9g} s is negative"
+            if t <= intake.last_time_s:
+                return (CommandStatus.REFUSED_TIMING,
+                        f"time_from_start = {t:.9g} s is not after the previous waypoint's "
+                        f"{intake.last_time_s:.9g} s: times must increase strictly")
+        verdict = check_pose(self.geometry, point.x, point.y, point.beta, self.config.watchdog)
+        if verdict.status != CommandStatus.OK:
+            return verdict.status, verdict.reason
+        return None
+
+    def _hand_over(self, now_ns: int, intake: _Intake) -> None:
+        """A command whose every point passed becomes the current motion, within this period:
+        the path goes to the limiter as it is, without another pass over it."""
+        assert self.limiter is not None
+        command = intake.command
+        last = command.points[-1]
+        if command.kind is CommandKind.TRAJECTORY:
+            # Waypoint times count from the trajectory's arrival, not from the end of its intake.
+            self.limiter.set_path(intake.path, checked=True,
+                                  started_s_ago=(now_ns - intake.arrival_ns) * 1e-9)
             self.motion_mode = ControllerMode.TRAJECTORY
         else:
             self.limiter.set_goal(last.x, last.y, last.beta, feed=last.feed)
             self.motion_mode = ControllerMode.SETPOINT
         self.goal = (last.x, last.y, last.beta)
         self.command_status, self.command_reason = CommandStatus.OK, ""
+        self.refused_index = -1
         self.last_command_stamp_ns = command.stamp_ns
 
-    def _refuse(self, command: Command, status: CommandStatus, reason: str) -> None:
+    def intake_progress(self) -> tuple[int, int] | None:
+        """(points checked, points) of the command in intake, None when there is none."""
+        intake = self._intake
+        return None if intake is None else (intake.checked, len(intake.command.points))
+
+    def _refuse(self, command: Command, status: CommandStatus, reason: str, index: int = -1) -> None:
         self.command_status, self.command_reason = status, reason
+        self.refused_index = index
         self.last_command_stamp_ns = command.stamp_ns
         self.refusals += 1
         if self.limiter is not None:
@@ -568,6 +674,7 @@ class ControllerCore:
             mode=mode, status=status, reason=reason,
             last_command_stamp_ns=self.last_command_stamp_ns,
             arrived=self.arrived,
+            refused_index=self.refused_index,
         )
 
     def feedback_age_s(self, now_ns: int) -> float:

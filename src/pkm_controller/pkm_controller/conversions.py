@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import SupportsInt
+from typing import SupportsInt, overload
 
 from builtin_interfaces.msg import Duration as DurationMsg
 from builtin_interfaces.msg import Time as TimeMsg
@@ -292,16 +292,50 @@ def setpoint_command_from_cdr(data: bytes) -> controller_core.Command:
     return controller_core.Command(controller_core.CommandKind.SETPOINT, msg.stamp_ns, msg.frame_id, (point,))
 
 
+class PackedCommandPoints(Sequence[controller_core.CommandPoint]):
+    """The waypoints of a ToolTrajectory's CDR as CommandPoints (time_from_start in s), unpacked
+    only when indexed: a slice unpacks just its waypoints (cdr.ToolTrajectoryView), so that the
+    controller's intake can read a big trajectory a bounded slice per period."""
+
+    __slots__ = ("_view",)
+
+    def __init__(self, view: cdr.ToolTrajectoryView) -> None:
+        self._view = view
+
+    def __len__(self) -> int:
+        return self._view.count
+
+    @overload
+    def __getitem__(self, index: int) -> controller_core.CommandPoint: ...
+    @overload
+    def __getitem__(self, index: slice) -> list[controller_core.CommandPoint]: ...
+
+    def __getitem__(self, index: int | slice
+                    ) -> controller_core.CommandPoint | list[controller_core.CommandPoint]:
+        if isinstance(index, slice):
+            start, stop, step = index.indices(self._view.count)
+            if step != 1:
+                return [self[i] for i in range(start, stop, step)]
+            point = controller_core.CommandPoint
+            return [point(x, y, beta, feed, (sec * 1_000_000_000 + nanosec) * 1e-9)
+                    for sec, nanosec, x, y, beta, feed in self._view.records(start, stop)]
+        count = self._view.count
+        i = index + count if index < 0 else index
+        if not 0 <= i < count:
+            raise IndexError(f"waypoint {index} of {count}")
+        return self[i:i + 1][0]
+
+
 def trajectory_command_from_cdr(data: bytes) -> controller_core.Command:
-    """A ToolTrajectory's CDR as a controller Command (time_from_start in s)."""
+    """A ToolTrajectory's CDR as a controller Command (time_from_start in s), its waypoints left
+    packed (PackedCommandPoints): this costs the same for 1 and for 100 000 waypoints. Garbled or
+    truncated bytes give a command with no points (refused as empty)."""
     kind = controller_core.CommandKind.TRAJECTORY
     try:
-        msg = cdr.decode_tool_trajectory(data)
+        view = cdr.open_tool_trajectory(data)
     except cdr.CdrError:
         return controller_core.Command(kind, 0, "", ())
-    points = tuple(controller_core.CommandPoint(p.x, p.y, p.beta, p.feed_rate, p.time_from_start_ns * 1e-9)
-                   for p in msg.points)
-    return controller_core.Command(kind, msg.stamp_ns, msg.frame_id, points)
+    return controller_core.Command(kind, view.stamp_ns, view.frame_id, PackedCommandPoints(view))
 
 
 def watchdog_verdict_from_cdr(data: bytes) -> controller_core.WatchdogVerdict | None:
@@ -365,6 +399,7 @@ def fill_controller_state(msg: ControllerState, state: controller_core.Controlle
     msg.reference_tool, msg.feedback_tool = list(state.reference_tool), list(state.feedback_tool)
     msg.error_tool, msg.goal_tool = list(state.error_tool), list(state.goal_tool)
     msg.mode, msg.status, msg.reason = int(state.mode), int(state.status), state.reason
+    msg.refused_index = int(state.refused_index)
     msg.last_command_stamp = ns_to_time(state.last_command_stamp_ns)
     msg.arrived = bool(state.arrived)
     return msg
@@ -378,7 +413,8 @@ def controller_state_cdr(state: controller_core.ControllerState) -> bytes:
         error_positions=state.error_joints, reference_tool=state.reference_tool,
         feedback_tool=state.feedback_tool, error_tool=state.error_tool, goal_tool=state.goal_tool,
         mode=int(state.mode), status=int(state.status), reason=state.reason,
-        last_command_stamp_ns=state.last_command_stamp_ns, arrived=state.arrived)
+        last_command_stamp_ns=state.last_command_stamp_ns, arrived=state.arrived,
+        refused_index=state.refused_index)
 
 
 class JointStateEncoder:

@@ -243,6 +243,12 @@ CONTROLLER = ParameterTable(topics.CONTROLLER_NODE, (
                   "program waypoints carry their own G61 / G64 P", NON_NEGATIVE),
     ParameterSpec("lookahead_s", _CONTROLLER.lookahead_s,
                   "horizon of the own monitor's look-ahead pose at the reference's speed, s", POSITIVE),
+    ParameterSpec("max_trajectory_points", _CONTROLLER.max_trajectory_points,
+                  "most waypoints of one ToolTrajectory; a longer one is refused (REFUSED_TOO_LARGE), "
+                  "waypoints", integer_within(1, 10_000_000)),
+    ParameterSpec("intake_points_per_period", _CONTROLLER.intake_points_per_period,
+                  "most command points checked per control period (about 15 us each); a trajectory "
+                  "of N waypoints starts after N / this periods, points", integer_within(1, 100_000)),
     *MACHINE_THRESHOLDS,
     DIAGNOSTIC_PERIOD,
 ))

@@ -83,10 +83,13 @@ class CommandStatus(MessageEnum):
     REFUSED_DISABLED = 8
     HALTED_BY_WATCHDOG = 9
     FAULT = 10
+    REFUSED_EMPTY = 12
+    REFUSED_TIMING = 13
+    REFUSED_TOO_LARGE = 14
 
     @classmethod
     def is_refusal(cls, code: int) -> bool:
-        """True for the REFUSED_* codes (1 to 8): the command was not accepted; False for OK,
+        """True for the REFUSED_* codes (1 to 8, 12 to 14): the command was not accepted; False for OK,
         HALTED_BY_WATCHDOG, FAULT and any code this enum does not have."""
         return cls.label_of(code).startswith("REFUSED_")
 
@@ -327,6 +330,17 @@ def check_setpoint(geometry: Geometry, x: float, y: float, beta: float, *, frame
     means the header stamp was zero: accepted as "now" (a hand-typed `ros2 topic pub` leaves the
     stamp at zero; MoveIt Servo likewise only checks the timeout of commands that carry time).
     """
+    header = check_command_header(frame_id=frame_id, expected_frame=expected_frame,
+                                  stamp_age_s=stamp_age_s, max_age_s=max_age_s)
+    if header.status != CommandStatus.OK:
+        return header
+    return check_pose(geometry, x, y, beta, watchdog)
+
+
+def check_command_header(*, frame_id: str, expected_frame: str, stamp_age_s: float | None,
+                         max_age_s: float) -> Verdict:
+    """The header checks of `check_setpoint` alone (frame, stamp age in s), for a command whose
+    points are checked one by one afterwards (a trajectory: its header is judged at arrival)."""
     if not frame_id:
         return Verdict(CommandStatus.REFUSED_FRAME,
                        f"empty frame_id: setpoints must be in frame '{expected_frame}'")
@@ -343,7 +357,7 @@ def check_setpoint(geometry: Geometry, x: float, y: float, beta: float, *, frame
             return Verdict(CommandStatus.REFUSED_STALE,
                            f"stamp is {-stamp_age_s:.3f} s in the future, more than the "
                            f"{max_age_s:.3f} s allowed (clocks out of sync?)")
-    return check_pose(geometry, x, y, beta, watchdog)
+    return Verdict(CommandStatus.OK, "ok")
 
 
 # --------------------------------------------------------------------------------------------

@@ -42,9 +42,10 @@ How a move is shaped (the choices, written down):
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, overload
 
 from pkm_controller import errors
 from pkm_controller.kinematics import Geometry, Status, Vec3, inverse_kinematics, jacobians
@@ -139,6 +140,51 @@ class Waypoint:
     blend_tolerance: float | None = None
 
 
+def waypoint_problem(w: Waypoint) -> str:
+    """Why the limiter cannot use waypoint w ("" when it can): a non-finite number, a negative
+    feed, dwell or blend tolerance."""
+    numbers = (w.time_from_start_s, w.x, w.y, w.beta, w.feed, w.dwell_s)
+    tol = w.blend_tolerance
+    if not all(math.isfinite(v) for v in numbers) or w.feed < 0.0 or w.dwell_s < 0.0 or (
+            tol is not None and not (math.isfinite(tol) and tol >= 0.0)):
+        return f"not usable: {w}"
+    return ""
+
+
+class PackedWaypoints(Sequence[Waypoint]):
+    """A path of waypoints kept as columns of float64 (time s, x m, y m, beta rad, feed m/s; no
+    dwell, the config's blend tolerance): 100 000 waypoints are 4 MB and no objects for the
+    garbage collector to scan (its full collections would stretch a control period); a Waypoint
+    is made when indexed (the limiter reads one or two per period). Filled by append."""
+
+    __slots__ = ("_beta", "_feed", "_time", "_x", "_y")
+
+    def __init__(self) -> None:
+        self._time, self._x, self._y = array("d"), array("d"), array("d")
+        self._beta, self._feed = array("d"), array("d")
+
+    def append(self, time_from_start_s: float, x: float, y: float, beta: float, feed: float) -> None:
+        self._time.append(time_from_start_s)
+        self._x.append(x)
+        self._y.append(y)
+        self._beta.append(beta)
+        self._feed.append(feed)
+
+    def __len__(self) -> int:
+        return len(self._time)
+
+    @overload
+    def __getitem__(self, index: int) -> Waypoint: ...
+    @overload
+    def __getitem__(self, index: slice) -> list[Waypoint]: ...
+
+    def __getitem__(self, index: int | slice) -> Waypoint | list[Waypoint]:
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        return Waypoint(self._time[index], self._x[index], self._y[index], self._beta[index],
+                        self._feed[index])
+
+
 @dataclass(frozen=True)
 class LimiterStep:
     """One control period of the limiter.
@@ -206,7 +252,7 @@ class CartesianLimiter:
         self._goal: Vec3 | None = None
         self._feed = self.config.default_feed
         self._k = self._scale_factor(self._feed)
-        self._path: list[Waypoint] = []
+        self._path: Sequence[Waypoint] = []
         self._path_index = -1
         self._path_t0 = self._t
         self._dwell_until: float | None = None
@@ -227,21 +273,25 @@ class CartesianLimiter:
         self._start_move((float(x), float(y), float(beta)), feed)
         self._status, self._reason = CommandStatus.OK, "ok"
 
-    def set_path(self, waypoints: Sequence[Waypoint]) -> None:
+    def set_path(self, waypoints: Sequence[Waypoint], *, checked: bool = False,
+                 started_s_ago: float = 0.0) -> None:
         """Execute waypoints in order (exact stop at each, or blended within
         config.blend_tolerance), replacing the current move; raises
-        InputError on an empty path or non-finite values."""
+        InputError on an empty path or non-finite values. checked=True: the caller has checked
+        every waypoint (waypoint_problem) and does not change the sequence; it is kept as it is,
+        without a pass over it (the controller's intake checks a big path in bounded slices and
+        hands it over here within one period). Waypoint times count from started_s_ago (s)
+        before now (the controller: from the trajectory's arrival)."""
         if not waypoints:
             raise errors.InputError("empty path")
-        for i, w in enumerate(waypoints):
-            numbers = (w.time_from_start_s, w.x, w.y, w.beta, w.feed, w.dwell_s)
-            tol = w.blend_tolerance
-            if not all(math.isfinite(v) for v in numbers) or w.feed < 0.0 or w.dwell_s < 0.0 or (
-                    tol is not None and not (math.isfinite(tol) and tol >= 0.0)):
-                raise errors.InputError(f"waypoint {i} is not usable: {w}")
-        self._path = list(waypoints)
+        if not checked:
+            for i, w in enumerate(waypoints):
+                problem = waypoint_problem(w)
+                if problem:
+                    raise errors.InputError(f"waypoint {i} is {problem}")
+        self._path = waypoints if checked else list(waypoints)
         self._path_index = 0
-        self._path_t0 = self._t
+        self._path_t0 = self._t - max(0.0, started_s_ago)
         self._dwell_until = None
         self._goal = None  # set when the departure time toward waypoint 0 has come
         self._status, self._reason = CommandStatus.OK, "ok"

@@ -21,6 +21,12 @@ uint8 STATUS_REFUSED_SINGULARITY = 7
 uint8 STATUS_REFUSED_DISABLED = 8
 uint8 STATUS_HALTED_BY_WATCHDOG = 9
 uint8 STATUS_FAULT = 10
+# A trajectory with no waypoints.
+uint8 STATUS_REFUSED_EMPTY = 12
+# Waypoint times not strictly increasing, or negative.
+uint8 STATUS_REFUSED_TIMING = 13
+# More waypoints than the controller's max_trajectory_points.
+uint8 STATUS_REFUSED_TOO_LARGE = 14
 
 std_msgs/Header header
 
@@ -40,6 +46,9 @@ float64[3] goal_tool
 
 uint8 mode
 uint8 status
+# Index of the refused waypoint of a trajectory (0-based), -1 when the refusal is not about one
+# waypoint (or there is none).
+int32 refused_index
 string reason
 # Stamp of the last setpoint or trajectory handled (accepted or refused), so that a client can
 # match a refusal to the command it sent.

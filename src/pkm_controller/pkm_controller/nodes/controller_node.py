@@ -62,6 +62,8 @@ class ControllerNode(PkmNode):
             feedback_timeout_s=value["feedback_timeout_s"],
             start_enabled=value["start_enabled"],
             lookahead_s=value["lookahead_s"],
+            max_trajectory_points=value["max_trajectory_points"],
+            intake_points_per_period=value["intake_points_per_period"],
             limiter=limiter,
             # The machine's thresholds, with the watchdog's silence as the input timeout.
             watchdog=machine.watchdog_config(self.geometry.thresholds, value["watchdog_timeout_s"]))
@@ -208,6 +210,8 @@ class ControllerNode(PkmNode):
         else:
             status.summary(diagnostics.OK, "last command accepted")
         status.add("refusals [-]", core.refusals)
+        progress = core.intake_progress()
+        status.add("trajectory intake [points]", "none" if progress is None else f"{progress[0]}/{progress[1]}")
         status.add("command_timeout [s]", self.config.command_timeout_s)
 
 
