@@ -341,6 +341,16 @@ def test_tool_trajectory_of_many_waypoints(frame_id: str) -> None:
     assert cdr.decode_tool_trajectory(big_endian) == tool_trajectory_data(17 * NS + 3, frame_id, points)
     with pytest.raises(cdr.CdrError, match="truncated"):
         cdr.decode_tool_trajectory(encoded[:-1])
+    # The view reads the same waypoints a slice at a time, from either byte order.
+    for data in (encoded, big_endian):
+        view = cdr.open_tool_trajectory(data)
+        assert (view.stamp_ns, view.frame_id, len(view)) == (17 * NS + 3, frame_id, 300)
+        records = [record for start in range(0, 300, 7) for record in view.records(start, start + 7)]
+        assert [(sec * NS + nanosec, x, y, beta, feed)
+                for sec, nanosec, x, y, beta, feed in records] == points
+        assert view.records(299, 400) == records[299:] and view.records(5, 5) == []
+    with pytest.raises(cdr.CdrError, match="truncated"):
+        cdr.open_tool_trajectory(encoded[:-1])  # checked at opening: no slice can fail later
 
 
 @pytest.mark.parametrize("frame_id", ["pkm_base", "base"])
@@ -362,7 +372,7 @@ CONTROLLER_STATE_FIELDS = st.fixed_dictionaries({
     "reference_tool": st.tuples(FLOAT, FLOAT, FLOAT), "feedback_tool": st.tuples(FLOAT, FLOAT, FLOAT),
     "error_tool": st.tuples(FLOAT, FLOAT, FLOAT), "goal_tool": st.tuples(FLOAT, FLOAT, FLOAT),
     "mode": UINT8, "status": UINT8, "reason": LONG_TEXT, "last_command_stamp_ns": STAMP,
-    "arrived": st.booleans(),
+    "arrived": st.booleans(), "refused_index": st.integers(-2**31, 2**31 - 1),
 })
 
 
@@ -386,7 +396,8 @@ def controller_state_data(fields: dict[str, Any]) -> cdr.ControllerStateData:
     "feedback_positions": [float("nan")] * 3, "error_positions": [],
     "reference_tool": (0.0, 0.0, -1.2), "feedback_tool": (float("inf"), 0.0, 0.0),
     "error_tool": (0.0, 0.0, 0.0), "goal_tool": (0.01, 0.02, -0.3), "mode": 5, "status": 10,
-    "reason": "déjà vu: β ∉ [−π, π] ⚠", "last_command_stamp_ns": 0, "arrived": True})
+    "reason": "déjà vu: β ∉ [−π, π] ⚠", "last_command_stamp_ns": 0, "arrived": True,
+    "refused_index": -1})
 def test_controller_state(fields: dict[str, Any]) -> None:
     msg = controller_state_msg(fields)
     assert_encodes_like_rclpy(cdr.encode_controller_state(**fields), msg)
@@ -411,7 +422,7 @@ def test_controller_state_encoder_with_many_reasons() -> None:
                 "reference_tool": (1.0, 2.0, 3.0), "feedback_tool": (4.0, 5.0, 6.0),
                 "error_tool": (7.0, 8.0, 9.0), "goal_tool": (10.0, 11.0, 12.0), "mode": length % 6,
                 "status": length % 11, "reason": reason, "last_command_stamp_ns": length * NS + 1,
-                "arrived": length % 2 == 0}
+                "arrived": length % 2 == 0, "refused_index": length - 40}
             per_call = {name: value for name, value in fields.items()
                         if name not in ("stamp_ns", "frame_id", "joint_names")}
             assert_encodes_like_rclpy(encoder.encode(fields["stamp_ns"], **per_call),
@@ -470,7 +481,7 @@ def sample_messages() -> dict[Callable[[bytes], Any], bytes]:
             reference_positions=[1.0, 2.0, 3.0], reference_velocities=[0.0] * 3,
             feedback_positions=[1.0] * 3, error_positions=[0.0] * 3, reference_tool=(0.0, 0.0, 0.0),
             feedback_tool=(0.0, 0.0, 0.0), error_tool=(0.0, 0.0, 0.0), goal_tool=(0.0, 0.0, 0.0),
-            mode=2, status=0, reason="ok", last_command_stamp_ns=3, arrived=False),
+            mode=2, status=0, reason="ok", last_command_stamp_ns=3, arrived=False, refused_index=7),
         cdr.decode_singularity_margins: cdr.encode_singularity_margins(
             stamp_ns=5, frame_id="pkm_base", source="measured", binding="leg3", status=0, reason="fine",
             **{name: 0.5 for name in MARGIN_FLOAT_FIELDS}),
@@ -572,7 +583,7 @@ def test_values_the_messages_cannot_hold_raise_cdr_error() -> None:
               "reference_velocities": [], "feedback_positions": [], "error_positions": [],
               "reference_tool": (0.0, 0.0, 0.0), "feedback_tool": (0.0, 0.0, 0.0),
               "error_tool": (0.0, 0.0, 0.0), "goal_tool": (0.0, 0.0, 0.0), "mode": 256, "status": 0,
-              "reason": "", "last_command_stamp_ns": 0, "arrived": False}
+              "reason": "", "last_command_stamp_ns": 0, "arrived": False, "refused_index": -1}
     with pytest.raises(cdr.CdrError):
         cdr.encode_controller_state(**fields)  # mode is a uint8
     with pytest.raises(cdr.CdrError):

@@ -88,6 +88,12 @@ def test_commands_from_typed_messages_and_garbled_bytes():
     command = conversions.trajectory_command_from_cdr(serialize_message(trajectory))
     assert [p.time_from_start_s for p in command.points] == [0.5, 1.25]
     assert isinstance(trajectory, ToolTrajectory) and isinstance(msg, ToolSetpoint)
+    # The waypoints stay packed until indexed: a slice unpacks only its own.
+    assert isinstance(command.points, conversions.PackedCommandPoints) and len(command.points) == 2
+    assert command.points[-1] == controller_core.CommandPoint(0.2, 0.1, 0.0, 0.0, 1.25)
+    assert command.points[1:5] == [command.points[1]] and command.points[0:0] == []
+    with pytest.raises(IndexError):
+        command.points[2]
     # Garbled bytes are data, not exceptions: an empty command (refused) or no input.
     assert conversions.setpoint_command_from_cdr(b"\x00\x01\x00\x00\x01").points == ()
     assert conversions.trajectory_command_from_cdr(b"").points == ()
