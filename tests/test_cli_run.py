@@ -3,12 +3,14 @@ logic without ROS (pauses, arcs, pieces), with a stand-in for the machine client
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import subprocess
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -150,6 +152,7 @@ class _Result:
     status: int = 0
     reason: str = "ok"
     elapsed_s: float = 0.0
+    state: Any = None
 
 
 @dataclass
@@ -157,6 +160,7 @@ class _FakeClient:
     """Records what run_program sends; every command arrives."""
 
     sent: list[tuple[str, int]] = field(default_factory=list)
+    times: list[list[float]] = field(default_factory=list)  # time_from_start of each trajectory
 
     def send_setpoint(self, x: float, y: float, beta: float, feed: float = 0.0) -> int:
         self.sent.append(("setpoint", 1))
@@ -164,6 +168,7 @@ class _FakeClient:
 
     def send_trajectory(self, points: list[tuple[float, ...]]) -> int:
         self.sent.append(("trajectory", len(points)))
+        self.times.append([p[0] for p in points])
         return len(self.sent)
 
     def wait_result(self, stamp: int, timeout_s: float) -> _Result:
@@ -187,10 +192,30 @@ def test_run_program_sends_arcs_as_trajectories_and_pauses_for_the_user(
 
 
 def test_long_blended_runs_go_in_pieces() -> None:
-    steps = parse_gcode("G21 G64 F600\n" + "".join(f"G1 X{i % 7}\n" for i in range(1, 1201)))
-    runs = blended_runs(steps)
-    assert [len(r) for r in runs] == [500, 500, 200]
-    assert [len(r) for r in blended_runs(steps, max_points=1000)] == [1000, 200]
+    steps = parse_gcode("G21 G64 F600\n" + "".join(f"G1 X{i % 7}\n" for i in range(1, 4501)))
+    assert [len(r) for r in blended_runs(steps)] == [2000, 2000, 500]
+    assert [len(r) for r in blended_runs(steps, max_points=1000)] == [1000] * 4 + [500]
+    # The program's first piece is small, so that the controller takes it at once.
+    assert [len(r) for r in blended_runs(steps, first_points=50)] == [50, 2000, 2000, 450]
+
+
+def test_a_long_program_streams_a_small_first_piece_with_increasing_times() -> None:
+    steps = parse_gcode("G21 G64 F600\n" + "".join(f"G1 X{i % 7}\n" for i in range(1, 3001)))
+    client = _FakeClient()
+    code, _ = run_program(client, steps, 60.0, verbose=False)
+    assert code == 0 and client.sent == [("trajectory", 50), ("trajectory", 2000), ("trajectory", 950)]
+    for times in client.times:  # a ToolTrajectory's times must increase strictly
+        assert times[0] >= 0.0 and all(b > a for a, b in itertools.pairwise(times))
+
+
+@pytest.mark.parametrize("text", ["", "(only a comment)\n", "%\n(nothing)\n%\n", "G21 G90\nG4 P1\nM2\n"])
+def test_a_program_without_motion_is_an_input_error(capsys: pytest.CaptureFixture[str], tmp_path: Path,
+                                                     text: str) -> None:
+    path = _write(tmp_path, text)
+    assert main(["run", str(path)]) == EXIT_INPUT  # before any machine is asked
+    assert "has no motion" in capsys.readouterr().err
+    code, out = _dry_json(capsys, str(path))
+    assert code == EXIT_INPUT and "has no motion" in out["error"]["message"]
 
 
 def test_pause_waits_for_enter_on_a_terminal_only(monkeypatch: pytest.MonkeyPatch,
@@ -225,15 +250,16 @@ def test_controller_limits_come_from_the_controller_parameters() -> None:
 
 
 def test_a_refused_waypoint_is_reported_with_its_program_line(capsys: pytest.CaptureFixture[str]) -> None:
-    # The controller names the refused waypoint of a trajectory in its reason ("waypoint N: ...",
-    # tests/test_controller_core.py pins that); the runner turns N into the program line.
+    # The controller names the refused waypoint of a trajectory in ControllerState.refused_index
+    # (tests/test_controller_intake.py pins that); the runner turns it into the program line.
     steps = parse_gcode("G21 G90 G64 F600\nG1 X10\nG1 X20\nG1 X30\n")
 
     @dataclass
     class _RefusingClient(_FakeClient):
         def wait_result(self, stamp: int, timeout_s: float) -> _Result:
             return _Result(outcome="refused", ok=False, status=4,
-                           reason="waypoint 1: (0.02, 0, 0) is outside the useful workspace")
+                           reason="waypoint 1: (0.02, 0, 0) is outside the useful workspace",
+                           state=SimpleNamespace(refused_index=1))
 
     code, verdict = run_program(_RefusingClient(), steps, 60.0, verbose=False)
     assert code == 1

@@ -146,6 +146,15 @@ class DryRunReport:
         }
 
 
+def no_motion_problem(program: ParsedProgram) -> str | None:
+    """Why a program that was read whole cannot run for want of motion (no move or CSV row at
+    all: an empty file, only comments, only dwells), or None. An input error, as a bad line."""
+    if program.error is None and not any(step.kind in _MOTION for step in program.steps):
+        return (f"{program.source}: the program has no motion (no move in its {program.lines} "
+                "lines): nothing to run")
+    return None
+
+
 def dry_run(program: ParsedProgram, geometry: Geometry, watchdog: WatchdogConfig,
             limiter: LimiterConfig, start_pose: Vec3) -> DryRunReport:
     """Count, measure, estimate and check a parsed program that starts at start_pose (m, m,
@@ -199,6 +208,8 @@ def dry_run(program: ParsedProgram, geometry: Geometry, watchdog: WatchdogConfig
         error_message = f"refused before motion: {refusal.message}"
     elif program.error is not None:
         error_line, error_message = program.error.line, program.error.problem
+    else:
+        error_message = no_motion_problem(program)
     return DryRunReport(
         source=program.source, lines=program.lines, moves=moves, points=n, dwells=len(dwells),
         dwell_s=float(sum(dwells)), pauses=pauses, length_m=length,
@@ -234,5 +245,6 @@ def format_report(report: DryRunReport) -> str:
                      "reachable, within joint travel, above the margin halt threshold): the program "
                      "can run")
     else:
-        lines.append(f"error: line {report.error_line}: {report.error_message}")
+        where = f"line {report.error_line}: " if report.error_line is not None else ""
+        lines.append(f"error: {where}{report.error_message}")
     return "\n".join(lines)

@@ -211,7 +211,8 @@ class ControllerNode(PkmNode):
             status.summary(diagnostics.OK, "last command accepted")
         status.add("refusals [-]", core.refusals)
         progress = core.intake_progress()
-        status.add("trajectory intake [points]", "none" if progress is None else f"{progress[0]}/{progress[1]}")
+        status.add("trajectory intake [points]",
+                   "none" if progress is None else f"{progress[0]}/{progress[1]}")
         status.add("command_timeout [s]", self.config.command_timeout_s)
 
 

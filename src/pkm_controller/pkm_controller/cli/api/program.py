@@ -3,14 +3,14 @@ a dry run estimates with.
 
 A move under G61 is one ToolSetpoint that must arrive before the next; a run of moves under G64,
 or an arc's segments, goes as one ToolTrajectory (its corners blended by the controller) of at
-most MAX_TRAJECTORY_POINTS; a dwell waits; a pause (M0/M1) asks the user or says why not.
+most MAX_TRAJECTORY_POINTS, the program's first one of at most FIRST_TRAJECTORY_POINTS so that
+motion starts at once; a dwell waits; a pause (M0/M1) asks the user or says why not.
 Poses are (x m, y m, beta rad), feeds m/s, times s.
 """
 
 from __future__ import annotations
 
 import itertools
-import re
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -25,36 +25,46 @@ from pkm_controller.trajectory import LimiterConfig
 if TYPE_CHECKING:
     from pkm_controller.machine_client import MachineClient
 
-MAX_TRAJECTORY_POINTS = 500
-"""Most waypoints streamed as one ToolTrajectory: the controller checks every waypoint of a
-trajectory within one control period when it arrives, so a longer blended run is sent in pieces
-of this many (an exact stop between pieces)."""
+MAX_TRAJECTORY_POINTS = 2000
+"""Most waypoints streamed as one ToolTrajectory; a longer blended run goes in pieces of this
+many, each sent when the one before has arrived (an exact stop between pieces: a ToolTrajectory
+replaces the current one, it cannot be appended to). The controller checks a trajectory's
+waypoints intake_points_per_period (50) per period before it moves: 2000 take 40 periods (80 ms
+at 500 Hz) at each stop; far below its max_trajectory_points (100 000)."""
+
+FIRST_TRAJECTORY_POINTS = 50
+"""Most waypoints of the program's first ToolTrajectory: the controller takes them within the
+period they arrive in, so motion starts as soon as the program has been checked."""
+
+WAYPOINT_TIME_STEP_S = 1e-6
+"""Spacing (s) of the time_from_start of the waypoints sent: a program has no times (each
+waypoint goes as soon as the one before is reached), but a ToolTrajectory's times must increase
+strictly; 1 us apart never holds the machine back."""
 
 RAPID_FEED = 1e3
 """Feed (m/s) sent for a rapid (G0): more than any feed, so that the controller clamps it to its
 maximum."""
 
-_REFUSED_WAYPOINT = re.compile(r"waypoint (\d+): ")
-"""How the controller's reason names the refused waypoint of a trajectory (controller_core's
-_accept_command): ControllerState has no field for it."""
-
-
-def blended_runs(steps: Sequence[ProgramStep],
-                 max_points: int = MAX_TRAJECTORY_POINTS) -> list[list[ProgramStep]]:
+def blended_runs(steps: Sequence[ProgramStep], max_points: int = MAX_TRAJECTORY_POINTS,
+                 first_points: int | None = None) -> list[list[ProgramStep]]:
     """Split a program into runs: a dwell or a pause alone; else moves up to and including the
     first one that does not blend into the next (G61; an arc's inner points always blend), so that
-    each run of G64 moves (or of an arc's segments) is one trajectory of at most max_points."""
+    each run of G64 moves (or of an arc's segments) is one trajectory of at most max_points; the
+    program's first run of moves at most first_points (None: max_points)."""
     runs: list[list[ProgramStep]] = []
     current: list[ProgramStep] = []
+    limit = max_points if first_points is None else min(first_points, max_points)
     for step in steps:
         if step.kind in ("dwell", "pause"):
             if current:
                 runs.append(current)
+                limit = max_points
                 current = []
             runs.append([step])
             continue
         current.append(step)
-        if not step.blend or len(current) >= max_points:
+        if not step.blend or len(current) >= limit:
+            limit = max_points
             runs.append(current)
             current = []
     if current:
@@ -86,7 +96,7 @@ def run_program(client: MachineClient, steps: list[ProgramStep], timeout_s: floa
     Returns (exit code, verdict)."""
     t0 = time.monotonic()
     paused_s = 0.0
-    runs = blended_runs(steps)
+    runs = blended_runs(steps, first_points=FIRST_TRAJECTORY_POINTS)
     done = 0
     for run in runs:
         first, last = run[0], run[-1]
@@ -109,16 +119,16 @@ def run_program(client: MachineClient, steps: list[ProgramStep], timeout_s: floa
         if len(run) == 1:
             stamp = client.send_setpoint(first.x, first.y, first.beta, feed=feeds[0])
         else:
-            stamp = client.send_trajectory([(0.0, step.x, step.y, step.beta, feed)
-                                            for step, feed in zip(run, feeds, strict=True)])
+            stamp = client.send_trajectory([(i * WAYPOINT_TIME_STEP_S, step.x, step.y, step.beta, feed)
+                                            for i, (step, feed) in enumerate(zip(run, feeds, strict=True))])
         result = client.wait_result(stamp, remaining)
         if result.outcome == "timeout":
             raise errors.CommandTimeout(f"{label}: no arrival within the timeout ({result.reason})")
         if not result.ok:
             where = label
-            match = _REFUSED_WAYPOINT.match(result.reason)
-            if match and len(run) > 1:  # name the program line of the refused waypoint
-                bad = run[int(match.group(1))]
+            index = -1 if result.state is None else int(result.state.refused_index)
+            if len(run) > 1 and 0 <= index < len(run):  # name the program line of the refused waypoint
+                bad = run[index]
                 where = f"line {bad.line} ({bad.text.strip()})"
             return 1, f"{where}: {result.outcome}: {CommandStatus.label_of(result.status)}: {result.reason}"
         if verbose:

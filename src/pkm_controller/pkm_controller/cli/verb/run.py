@@ -77,6 +77,9 @@ class RunVerb(Verb):
         first = read_part_program(args.file, (0.0, 0.0, 0.0), options)
         if first.error is not None:
             raise first.error
+        empty = program_check.no_motion_problem(first)
+        if empty is not None:
+            raise errors.InputError(empty)
         client = connect("pkm_run", streams=("state",))
         try:
             wait_for_machine(client, 10.0)
