@@ -220,9 +220,9 @@ def test_status_labels_are_the_constant_names_and_every_code_has_one() -> None:
     assert CommandStatus.label_of(11) == "11" and WatchdogStatus.label_of(3) == "3"
 
 
-def test_the_refusals_are_the_refused_codes_one_to_eight() -> None:
-    refusals = [code for code in range(-2, 13) if CommandStatus.is_refusal(code)]
-    assert refusals == list(range(1, 9))
+def test_the_refusals_are_the_refused_codes() -> None:
+    refusals = [code for code in range(-2, 20) if CommandStatus.is_refusal(code)]
+    assert refusals == [*range(1, 9), 12, 13, 14]
     assert all(CommandStatus(code).name.startswith("REFUSED_") for code in refusals)
 
 
