@@ -1,0 +1,271 @@
+"""Benchmark of big inputs: what a 100 000-waypoint trajectory and a 100 000-line program cost,
+and what the controller's loop sees while it takes them (issue 9, "No input freezes the loop").
+
+Offline (no ROS), each printed with wall and CPU time:
+- decode: cdr.decode_tool_trajectory of 100 000 waypoints at once (what the loop did before)
+  beside cdr.open_tool_trajectory plus one slice of intake_points_per_period waypoints;
+- check: safety.check_pose per waypoint (us);
+- a validating thread: a 2 ms loop in one thread while another thread checks poses, to show why
+  the intake runs in the loop in bounded slices and not in a worker thread (the GIL: the loop
+  waits for the worker's switch interval, 5 ms);
+- intake: a ControllerCore stepped with a made-up clock while it takes a 100 000-waypoint
+  trajectory: the longest update and the number of updates longer than 2 x the period, beside
+  the same updates without a trajectory;
+- time to first motion of a 100 000-line G64 program (bench_part_program.cam_program) as
+  `./pkm run` does it: parse, check, split into runs, build the first piece's CDR, and the
+  controller's intake of that piece (its first period).
+
+`--live` (needs a machine: `./pkm up` in another shell, same ROS_DOMAIN_ID): sends a
+100 000-waypoint trajectory (stamp zero) and reports the controller's own loop counters (its
+"control loop" diagnostics: periods, skipped, step overruns, max lateness) across the intake,
+the longest gap between its ControllerState stamps, and the time to the trajectory's acceptance.
+
+    python bench/bench_big_inputs.py [--points N] [--lines N] [--json] [--live]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import os
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from pkm_controller import cdr, controller_core, conversions, machine, trajectory
+from pkm_controller.safety import check_pose
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_part_program import cam_program
+
+PERIOD_S = 0.002
+
+
+def _points(count: int) -> list[tuple[int, float, float, float, float]]:
+    """(time ns, x, y, beta, feed) on a circle of radius 10 mm around the centre, 1 us apart."""
+    return [(1000 * (i + 1), 0.01 * math.cos(i * 1e-4) - 0.01, 0.01 * math.sin(i * 1e-4), 0.0, 0.05)
+            for i in range(count)]
+
+
+def _timed(function: Any) -> tuple[Any, float, float]:
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = function()
+    return out, time.perf_counter() - w0, time.process_time() - c0
+
+
+def bench_decode(count: int, budget: int) -> dict[str, Any]:
+    data = cdr.encode_tool_trajectory(0, "pkm_base", _points(count))
+    _, whole_wall, whole_cpu = _timed(lambda: conversions.PackedCommandPoints(
+        cdr.open_tool_trajectory(data))[0:count])
+    _, slice_wall, slice_cpu = _timed(lambda: conversions.PackedCommandPoints(
+        cdr.open_tool_trajectory(data))[0:budget])
+    _, old_wall, old_cpu = _timed(lambda: cdr.decode_tool_trajectory(data))
+    return {"bytes": len(data), "decode_all_s": {"wall": old_wall, "cpu": old_cpu},
+            "unpack_all_as_command_points_s": {"wall": whole_wall, "cpu": whole_cpu},
+            "open_and_one_slice_s": {"wall": slice_wall, "cpu": slice_cpu}}
+
+
+def bench_check(geometry: Any, watchdog: Any, count: int = 5000) -> dict[str, float]:
+    points = _points(count)
+    _, wall, cpu = _timed(lambda: [check_pose(geometry, x, y, b, watchdog) for _, x, y, b, _ in points])
+    return {"check_pose_us": {"wall": wall / count * 1e6, "cpu": cpu / count * 1e6}}
+
+
+def _loop_lateness(seconds: float) -> dict[str, float]:
+    period = round(PERIOD_S * 1e9)
+    late: list[int] = []
+    deadline = time.monotonic_ns() + period
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        delay = deadline - time.monotonic_ns()
+        if delay > 0:
+            time.sleep(delay * 1e-9)
+        woke = time.monotonic_ns()
+        late.append(woke - deadline)
+        deadline += period
+        if woke - deadline > period:
+            deadline += (woke - deadline) // period * period
+    late.sort()
+    return {"periods": len(late), "p99_late_ms": late[int(0.99 * len(late))] * 1e-6,
+            "max_late_ms": late[-1] * 1e-6, "late_over_period": sum(1 for v in late if v > period)}
+
+
+def bench_worker_thread(geometry: Any, watchdog: Any, seconds: float) -> dict[str, Any]:
+    alone = _loop_lateness(seconds)
+    stop = threading.Event()
+
+    def worker() -> None:
+        while not stop.is_set():
+            check_pose(geometry, 0.01, 0.02, 0.0, watchdog)
+
+    thread = threading.Thread(target=worker, daemon=True)
+    thread.start()
+    with_worker = _loop_lateness(seconds)
+    stop.set()
+    thread.join()
+    return {"loop_alone": alone, "loop_beside_a_validating_thread": with_worker,
+            "switch_interval_ms": sys.getswitchinterval() * 1e3}
+
+
+def _core(geometry: Any, watchdog: Any, budget: int) -> controller_core.ControllerCore:
+    config = controller_core.ControllerConfig(
+        period_s=PERIOD_S, require_watchdog=False, intake_points_per_period=budget,
+        limiter=trajectory.LimiterConfig(period_s=PERIOD_S), watchdog=watchdog)
+    return controller_core.ControllerCore(config, geometry, base_frame="pkm_base")
+
+
+def _step(core: controller_core.ControllerCore, now_ns: int, commands: Any = ()) -> tuple[float, float]:
+    """One update (feedback = the reference: a perfect plant); (wall s, CPU s of this thread)."""
+    joints = core.reference_joints or _start_joints(core)
+    inputs = controller_core.ControllerInputs(commands=commands,
+                                              feedback=controller_core.Feedback(now_ns, joints))
+    t0, c0 = time.perf_counter(), time.thread_time()
+    core.update(now_ns, inputs)
+    return time.perf_counter() - t0, time.thread_time() - c0
+
+
+def _start_joints(core: controller_core.ControllerCore) -> tuple[float, float, float]:
+    from pkm_controller.kinematics import inverse_kinematics
+
+    joints = inverse_kinematics(core.geometry, 0.0, 0.0, 0.0).joints
+    assert joints is not None
+    return (float(joints[0]), float(joints[1]), float(joints[2]))
+
+
+def bench_intake(geometry: Any, watchdog: Any, count: int, budget: int) -> dict[str, Any]:
+    data = cdr.encode_tool_trajectory(0, "pkm_base", _points(count))
+    core = _core(geometry, watchdog, budget)
+    now = 1_700_000_000 * 10**9
+    period_ns = round(PERIOD_S * 1e9)
+    baseline = []
+    for _ in range(500):
+        now += period_ns
+        baseline.append(_step(core, now))
+    now += period_ns
+    durations = [_step(core, now, [conversions.trajectory_command_from_cdr(data)])]
+    while core.intake_progress() is not None:
+        now += period_ns
+        durations.append(_step(core, now))
+
+    def summary(pairs: list[tuple[float, float]]) -> dict[str, Any]:
+        out: dict[str, Any] = {"updates": len(pairs)}
+        for which, values in (("wall", [p[0] for p in pairs]), ("cpu", [p[1] for p in pairs])):
+            ordered = sorted(values)
+            out[which] = {"mean_ms": sum(values) / len(values) * 1e3,
+                          "p99_ms": ordered[int(0.99 * len(values))] * 1e3, "max_ms": ordered[-1] * 1e3,
+                          "over_2x_period": sum(1 for v in values if v > 2 * PERIOD_S)}
+        return out
+
+    state = core.status_and_mode()
+    return {"points": count, "budget": budget, "without_trajectory": summary(baseline),
+            "during_intake": summary(durations), "accepted": state[1] == 0 and state[0].name == "TRAJECTORY"}
+
+
+def bench_first_motion(geometry: Any, watchdog: Any, lines: int) -> dict[str, Any]:
+    from pkm_controller.cli.api.program import FIRST_TRAJECTORY_POINTS, WAYPOINT_TIME_STEP_S, blended_runs
+    from pkm_controller.part_program import read_part_program
+    from pkm_controller.program_check import check_path
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "big.ngc"
+        path.write_text(cam_program(lines), encoding="utf-8")
+        t0w, t0c = time.perf_counter(), time.process_time()
+        program = read_part_program(path, (0.0, 0.0, 0.0))
+        parsed = time.perf_counter() - t0w
+        refusal = check_path(program.steps, geometry, watchdog)
+        checked = time.perf_counter() - t0w
+        runs = blended_runs(program.steps, first_points=FIRST_TRAJECTORY_POINTS)
+        first = runs[0]
+        data = cdr.encode_tool_trajectory(0, "pkm_base", [
+            (round(i * WAYPOINT_TIME_STEP_S * 1e9), s.x, s.y, s.beta, s.feed) for i, s in enumerate(first)])
+        core = _core(geometry, watchdog, controller_core.ControllerConfig().intake_points_per_period)
+        now = 1_700_000_000 * 10**9
+        _step(core, now)
+        _step(core, now + 2_000_000, [conversions.trajectory_command_from_cdr(data)])
+        ready = time.perf_counter() - t0w
+        cpu = time.process_time() - t0c
+    return {"lines": lines, "points": len(program.steps), "refused": refusal is not None,
+            "first_piece_points": len(first), "first_piece_accepted": core.intake_progress() is None
+            and core.command_status == 0,
+            "parse_s": parsed, "parse_and_check_s": checked, "first_piece_taken_s": ready, "cpu_s": cpu,
+            "note": "./pkm run parses twice (before connecting, then from the machine's pose): "
+                    "add parse_s once more for its time to first motion"}
+
+
+def bench_live(count: int, timeout_s: float = 120.0) -> dict[str, Any]:
+    from pkm_controller import topics
+    from pkm_controller.machine_client import MachineClient
+
+    client = MachineClient("bench_big_inputs", history=100_000)
+    try:
+        if not client.wait_ready(15.0):
+            return {"error": "no machine (start ./pkm up with the same ROS_DOMAIN_ID)"}
+
+        def loop_counters() -> dict[str, float]:
+            status = client.diagnostics.get(f"{topics.CONTROLLER_NODE}: control loop")
+            values = {} if status is None else {kv.key: kv.value for kv in status.values}
+            keys = {"periods": "periods [-]", "skipped": "periods skipped [-]",
+                    "overruns": "step overruns [-]", "max_lateness_s": "max lateness [s]"}
+            return {name: float(values[key]) for name, key in keys.items() if key in values}
+
+        data = cdr.encode_tool_trajectory(0, topics.BASE_FRAME, _points(count))
+        before = loop_counters()
+        t0 = time.monotonic()
+        client.trajectory_pub.publish(data)
+
+        def accepted() -> bool:
+            state = client.get("state")
+            return state is not None and conversions.time_to_ns(state.last_command_stamp) == 0 \
+                and state.mode == 3
+        ok = client.wait_for(accepted, timeout_s)
+        taken_s = time.monotonic() - t0
+        time.sleep(2.5)  # two diagnostics periods, so that the counters cover the intake
+        after = loop_counters()
+        stamps = [conversions.time_to_ns(s.header.stamp) for s in client.since("state", t0)]
+        gaps = [(b - a) * 1e-9 for a, b in itertools.pairwise(stamps)]
+        client.send_setpoint(0.0, 0.0, 0.0)  # replace the long trajectory
+        return {"points": count, "accepted": ok, "accepted_after_s": taken_s,
+                "loop_before": before, "loop_after": after,
+                "skipped_during": after.get("skipped", math.nan) - before.get("skipped", math.nan),
+                "overruns_during": after.get("overruns", math.nan) - before.get("overruns", math.nan),
+                "max_state_gap_ms": max(gaps) * 1e3 if gaps else math.nan, "states": len(stamps)}
+    finally:
+        client.close()
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--points", type=int, default=100_000)
+    parser.add_argument("--lines", type=int, default=100_000)
+    parser.add_argument("--thread-seconds", type=float, default=2.0)
+    parser.add_argument("--live", action="store_true", help="also measure a running machine")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    geometry = machine.load_machine(None)
+    watchdog = machine.watchdog_config(geometry.thresholds)
+    budget = controller_core.ControllerConfig().intake_points_per_period
+    result: dict[str, Any] = {
+        "load_average": os.getloadavg(), "python": sys.version.split()[0],
+        "decode": bench_decode(args.points, budget),
+        "check": bench_check(geometry, watchdog),
+        "worker_thread": bench_worker_thread(geometry, watchdog, args.thread_seconds),
+        "intake": bench_intake(geometry, watchdog, args.points, budget),
+        "first_motion": bench_first_motion(geometry, watchdog, args.lines),
+    }
+    if args.live:
+        result["live"] = bench_live(args.points)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(f"Python {result['python']}, load average " + " ".join(f"{v:.1f}" for v in result["load_average"]))
+    print(json.dumps({k: v for k, v in result.items() if k not in ("load_average", "python")}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
