@@ -15,6 +15,10 @@ from pkm_controller.cli.verb import Verb
 DEFAULT_CHORD_TOLERANCE_MM = 0.01
 """Default of `run --chord-tolerance-mm` (part_program.DEFAULT_CHORD_TOLERANCE, in mm)."""
 
+SAME_START_TOLERANCE = 1e-9
+"""A machine this close (m, rad) to the pose the program was first parsed from runs that parse:
+the parsed path moves with the start pose by at most as much."""
+
 
 class RunVerb(Verb):
     name = "run"
@@ -72,9 +76,12 @@ class RunVerb(Verb):
             report = program_check.dry_run(program, geometry, watchdog, limiter, start)
             print(json.dumps(report.as_json()) if args.json else program_check.format_report(report))
             return 0 if report.ok else EXIT_INPUT
-        # Parse once before touching ROS, so that a bad line is reported at once (naming it);
-        # the second parse below starts from the machine's actual pose.
-        first = read_part_program(args.file, (0.0, 0.0, 0.0), options)
+        # Parse once before touching ROS, so that a bad line is reported at once (naming it),
+        # from where the simulated machine starts; parsed again below only when the machine is
+        # elsewhere (a 100 000-line program takes about 1.2 s to parse: motion starts sooner).
+        ws = geometry.workspace
+        guess = (ws.center[0], ws.center[1], 0.0) if ws is not None else (0.0, 0.0, 0.0)
+        first = read_part_program(args.file, guess, options)
         if first.error is not None:
             raise first.error
         empty = program_check.no_motion_problem(first)
@@ -83,7 +90,9 @@ class RunVerb(Verb):
         client = connect("pkm_run", streams=("state",))
         try:
             wait_for_machine(client, 10.0)
-            program = read_part_program(args.file, start_pose(client), options)
+            start = start_pose(client)
+            same = all(abs(a - b) <= SAME_START_TOLERANCE for a, b in zip(start, guess, strict=True))
+            program = first if same else read_part_program(args.file, start, options)
             if program.error is not None:
                 raise program.error
             steps = list(program.steps)
