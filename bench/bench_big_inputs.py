@@ -193,8 +193,8 @@ def bench_first_motion(geometry: Any, watchdog: Any, lines: int) -> dict[str, An
             "first_piece_points": len(first), "first_piece_accepted": core.intake_progress() is None
             and core.command_status == 0,
             "parse_s": parsed, "parse_and_check_s": checked, "first_piece_taken_s": ready, "cpu_s": cpu,
-            "note": "./pkm run parses twice (before connecting, then from the machine's pose): "
-                    "add parse_s once more for its time to first motion"}
+            "note": "./pkm run parses once when the machine is at the workspace centre (where it "
+                    "starts), else twice (add parse_s); plus connecting to the machine"}
 
 
 def bench_live(count: int, timeout_s: float = 120.0) -> dict[str, Any]:

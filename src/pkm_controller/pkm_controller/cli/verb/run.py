@@ -17,7 +17,8 @@ DEFAULT_CHORD_TOLERANCE_MM = 0.01
 
 SAME_START_TOLERANCE = 1e-9
 """A machine this close (m, rad) to the pose the program was first parsed from runs that parse:
-the parsed path moves with the start pose by at most as much."""
+the points that depend on the start pose move with it by about as much (1e-9 m is far below
+any check's tolerance)."""
 
 
 class RunVerb(Verb):
