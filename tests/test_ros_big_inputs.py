@@ -18,9 +18,12 @@ from ros_client import MachineClient, start_machine, stop_machine, wait_settled
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-LIVENESS_GAP_S = 0.5
-"""Longest silence of the controller's state (by its own stamps) accepted during an intake: a
-liveness check, not a timing claim (a loaded 2-core host deschedules a process for ~0.1-0.3 s)."""
+LIVENESS_GAP_S = 1.0
+"""Longest silence of the controller's state (by its own stamps, as this client received them)
+accepted during an intake: a liveness check, not a timing claim (before the intake existed the
+loop stopped for 2-6 s). Seen here: gaps below 0.5 s at a load average of ~10, one of 0.6 s at
+15-18 (not established whether the controller or this client lagged; bench/bench_big_inputs.py
+--live reads the controller's own loop counters)."""
 
 
 @pytest.fixture(scope="module")
