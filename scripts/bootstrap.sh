@@ -37,6 +37,17 @@ if [ ${#missing[@]} -gt 0 ]; then
   fi
 fi
 
+# Optional: nftables, for the packet-loss case of tests/test_netns.py (a machine split over network
+# namespaces). Tried once, as root with apt only; a failure only warns (that case then skips and
+# says why), and the marker keeps later runs from retrying apt.
+if ! command -v nft >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 \
+   && [ ! -e "$ROOT/.pkm-nftables-tried" ]; then
+  work "installing nftables (packet loss in the network namespace tests)"
+  touch "$ROOT/.pkm-nftables-tried"
+  { apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq nftables >/dev/null; } \
+    || echo "bootstrap: could not install nftables; tests/test_netns.py skips its packet-loss case" >&2
+fi
+
 # --- 1. virtual environment ----------------------------------------------------------------
 # Relative to ROOT: git worktrees that share one .venv (a symlink) agree on the hash of one lock.
 lock_hash=$(cd "$ROOT" && hash_files requirements.lock)

@@ -1,0 +1,333 @@
+"""The machine split over three hosts (network namespaces on this machine, tests/netns.py):
+plant on one, controller and watchdog on another, the recorder on a third, joined by veth links
+to a bridge; discovery with ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET over the links.
+
+One set of hosts for the module. Every process runs under `timeout` inside its namespace
+(`ip netns exec` execs it, so the PID is the process's) and is stopped by its PID; the namespaces
+are deleted at teardown, also when a test fails.
+
+Fast DDS runs with UDPv4 only (FASTDDS_BUILTIN_TRANSPORTS=UDPv4): its shared-memory transport
+works through /dev/shm, which the namespaces share, and would carry data past the links. (With
+the default transports a cut link did stop joint_states here too; UDPv4 makes it certain.)
+
+Observers (tests/netns_observer.py) watch from two hosts: the plant's host (its joint_states,
+the truth about motion even while its link is cut) and the controller's host (ControllerState).
+The test decides from the header stamps they print.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import pytest
+
+import netns
+from conftest import REPO_ROOT, ManagedProcess, wait_for
+from pkm_controller import parameters, topics
+from pkm_controller.cli.api.exit_codes import EXIT_TIMEOUT
+from pkm_controller.controller_core import ControllerMode
+from pkm_controller.machine import load_machine
+
+pytestmark = [pytest.mark.ros, pytest.mark.netns, pytest.mark.slow]
+
+_UNAVAILABLE = netns.unavailable_reason()
+if _UNAVAILABLE:
+    pytestmark.append(pytest.mark.skip(reason=_UNAVAILABLE))
+
+PKM = str(REPO_ROOT / "pkm")
+OBSERVER = str(REPO_ROOT / "tests" / "netns_observer.py")
+ENCODER_S = 2.5e-6
+"""Motion below two encoder counts (m) is standing still."""
+HALT_MODES = (int(ControllerMode.HALTED), int(ControllerMode.FAULT))
+STARTUP_GRACE_S = 1.0
+"""Slack for a process descheduled on a loaded 2-core host, s (on top of the nodes' timeouts)."""
+
+# Goals inside the useful workspace (centre (0, 0), side 1.32 m turned by 45 degrees).
+GOALS = ((0.10, 0.05, 0.10), (-0.08, 0.10, -0.10), (0.0, 0.0, 0.0))
+
+
+def halts_latch() -> bool:
+    """True once the controller latches stale-input halts until `./pkm resume` (branch `stop`)."""
+    return importlib.util.find_spec("pkm_controller.cli.verb.resume") is not None
+
+
+class Hosts:
+    """The running hosts: the lab, the processes, the observers' lines."""
+
+    def __init__(self, lab: netns.NetnsLab, log_dir: Path) -> None:
+        self.lab = lab
+        self.log_dir = log_dir
+        self.env = host_env()
+        self.procs: list[ManagedProcess] = []
+        self.observers: dict[str, ManagedProcess] = {}
+        self.bag = log_dir / "hosts.mcap"
+        self.recorder: ManagedProcess | None = None
+
+    def start(self, host: str, argv: Sequence[str], name: str, timeout_s: float = 240) -> ManagedProcess:
+        proc = ManagedProcess(self.lab.exec_argv(host, argv), timeout_s=timeout_s,
+                              log_path=self.log_dir / f"{name}-{len(self.procs)}.log", env=self.env)
+        self.procs.append(proc)
+        return proc
+
+    def pkm(self, host: str, *args: str, timeout_s: float = 40) -> tuple[int | None, str]:
+        """Run one `./pkm` verb on a host to its end (under a timeout); (exit code, output)."""
+        proc = self.start(host, [PKM, *args], f"pkm-{args[0]}", timeout_s=timeout_s)
+        try:
+            proc.popen.wait(timeout_s + 25)
+        finally:
+            proc.stop()
+        return proc.popen.returncode, text(proc)
+
+    def move(self, goal: Sequence[float], feed: float = 0.0, timeout_s: float = 30) -> tuple[int | None, str]:
+        """`./pkm move` from the controller's host. The timeouts are generous: on a 2-core host
+        loaded by other test runs a fresh client takes seconds to start and discover."""
+        x, y, beta = goal
+        return self.pkm("controller", "move", f"{x}", f"{y}", f"{beta}", "--feed", f"{feed}",
+                        "--timeout", f"{timeout_s}", timeout_s=timeout_s + 30)
+
+    def lines(self, host: str) -> list[dict]:
+        out = []
+        for raw in text(self.observers[host]).splitlines():
+            try:
+                out.append(json.loads(raw))
+            except ValueError:
+                continue  # a log line of the node, not ours
+        return out
+
+    def joints(self, since_s: float, until_s: float = math.inf) -> list[list[float]]:
+        """The plant host's joint samples [stamp s, rho1, rho2, rho3, max |v|] in [since, until)."""
+        return [j for line in self.lines("plant") for j in line["joints"] if since_s <= j[0] < until_s]
+
+    def states(self, since_s: float, until_s: float = math.inf) -> list[list]:
+        """The controller host's state changes [stamp s, mode, status, reason, arrived, cmd stamp s]."""
+        return [s for line in self.lines("controller") for s in line["states"] if since_s <= s[0] < until_s]
+
+    def logs(self) -> str:
+        return "\n".join(f"--- {p.log_path.name}:\n{text(p)[-1500:]}" for p in self.procs)
+
+
+def text(proc: ManagedProcess) -> str:
+    """What a process wrote so far (it writes to its log file itself; also after stop())."""
+    return proc.log_path.read_text(errors="replace")
+
+
+def host_env() -> dict[str, str]:
+    env = os.environ.copy()  # conftest's ROS_DOMAIN_ID of this run
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+    env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+    env.pop("ROS_STATIC_PEERS", None)
+    return env
+
+
+def motion(samples: Sequence[Sequence[float]]) -> float:
+    """Largest change (m) of any joint over the samples."""
+    finite = [s for s in samples if all(math.isfinite(v) for v in s[1:4])]
+    if len(finite) < 2:
+        return 0.0
+    return max(max(s[i] for s in finite) - min(s[i] for s in finite) for i in (1, 2, 3))
+
+
+def assert_inside_limits(samples: Sequence[Sequence[float]]) -> None:
+    limits = load_machine(None).joint_limits
+    assert limits is not None
+    for sample in samples:
+        for axis, value in zip(limits.axes, sample[1:4], strict=True):
+            assert axis.lower <= value <= axis.upper, f"joint outside its travel: {sample}"
+
+
+@pytest.fixture(scope="module")
+def hosts(tmp_path_factory) -> Iterator[Hosts]:
+    lab = netns.NetnsLab()
+    made = Hosts(lab, tmp_path_factory.mktemp("netns"))
+    try:
+        lab.create()
+        ups = [made.start("plant", [PKM, "up", "--only", "plant"], "plant"),
+               made.start("controller", [PKM, "up", "--only", "controller", "watchdog"], "controller")]
+        made.observers["plant"] = made.start("plant", [sys.executable, OBSERVER, "--streams", "joints"],
+                                             "observer-plant")
+        made.observers["controller"] = made.start(
+            "controller", [sys.executable, OBSERVER, "--streams", "state"], "observer-controller")
+        # The recorder's host records from the start (its start-up overlaps the machine's).
+        made.bag = made.log_dir / "hosts.mcap"
+        made.recorder = made.start("recorder", [PKM, "record", "-o", str(made.bag)], "record")
+        # Generous: every process imports rclpy on a 2-core host that other test runs load.
+        assert wait_for(lambda: all("machine up" in text(p) for p in ups), 90, 0.2), made.logs()
+        assert wait_for(lambda: "recording to" in text(made.recorder), 60, 0.2), made.logs()
+        # The controller publishes its state once it has the plant's joint feedback: across the link.
+        assert wait_for(lambda: made.states(0.0) and made.joints(0.0), 30, 0.2), made.logs()
+        yield made
+    finally:
+        for proc in reversed(made.procs):
+            proc.stop()
+        lab.close()
+        assert lab.existing() == [], f"namespaces left behind: {lab.existing()}"
+
+
+def reset(hosts: Hosts, only_if_faulted: bool = False) -> None:
+    """`./pkm reset` from the controller's host; only_if_faulted: only when the newest state is a
+    fault. Retried on a timeout (exit 7): a fresh client discovers the services late on a loaded host."""
+    if only_if_faulted:
+        last = hosts.states(time.time() - 2.0)[-1:]
+        if last and last[0][1] != int(ControllerMode.FAULT):
+            return
+    for _ in range(3):
+        code, out = hosts.pkm("controller", "reset")
+        if code != EXIT_TIMEOUT:
+            break
+    assert code == 0, out
+
+
+def test_moves_arrive_across_hosts_and_the_recorder_host_bags_them(hosts):
+    bag, recorder = hosts.bag, hosts.recorder
+    assert recorder is not None
+    # The recorder subscribes to the topics it discovers over its link: wait for the two streams.
+    assert wait_for(lambda: all(f"recording {topic.name} " in text(recorder)
+                                for topic in (topics.JOINT_STATES, topics.CONTROLLER_STATE)), 30, 0.2), \
+        text(recorder)
+    t0 = time.time()
+    for goal in GOALS:
+        code, out = hosts.move(goal)
+        assert code == 0 and "arrived" in out, out
+    assert recorder.stop() == 0, text(recorder)
+
+    from rosbags.highlevel import AnyReader
+    from test_recorder_support import rosbags_typestore
+
+    arrived: list[tuple[float, ...]] = []
+    counts: dict[str, int] = {}
+    with AnyReader([bag], default_typestore=rosbags_typestore()) as reader:
+        for connection, _log_time, raw in reader.messages():
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+            if connection.topic == topics.CONTROLLER_STATE.name:
+                state = reader.deserialize(raw, connection.msgtype)
+                if state.arrived and state.header.stamp.sec + 1e-9 * state.header.stamp.nanosec >= t0:
+                    arrived.append(tuple(float(v) for v in state.feedback_tool))
+    # joint_states come from the plant's host, the controller state from the controller's host.
+    assert counts.get(topics.JOINT_STATES.name, 0) > 100, counts
+    assert counts.get(topics.CONTROLLER_STATE.name, 0) > 100, counts
+    for goal in GOALS:
+        assert any(math.dist(pose, goal) < 1e-3 for pose in arrived), (goal, arrived[-3:])
+
+
+def _impair(hosts: Hosts, kind: str) -> str:
+    """Impair the plant's link; returns what was measured of it (for the report)."""
+    if kind == "loss":
+        reason = netns.loss_unavailable_reason()
+        if reason:
+            pytest.skip(reason)
+        hosts.lab.set_loss("plant", 5)
+        return "5 % loss each way (nft numgen)"
+    # No netem in this kernel: a tbf at 95 % of the measured load, with a 20 ms queue.
+    out_kbit, in_kbit = hosts.lab.link_rates_kbit("plant", 1.0)
+    hosts.lab.set_bottleneck("plant", 0.95 * out_kbit, 0.95 * in_kbit, 20.0)
+    rtt = hosts.lab.ping_ms("controller", "plant", 5)
+    return f"tbf at 95 % of {out_kbit:.0f}/{in_kbit:.0f} kbit/s out/in, 20 ms queue; ping RTT ms {rtt}"
+
+
+@pytest.mark.parametrize("kind", ["loss", "slow"])
+def test_impaired_plant_link_completes_or_holds_safely(hosts, kind, record_property):
+    reset(hosts, only_if_faulted=True)
+    t0 = time.time()
+    measured = _impair(hosts, kind)
+    outcomes = []
+    try:
+        for goal in GOALS[:2]:
+            code, out = hosts.move(goal, timeout_s=20)
+            outcomes.append((code, out.strip().splitlines()[-1:] if out.strip() else out))
+            # Arrived (0), or not (1) with the status and the controller's reason printed.
+            assert code in (0, 1), out
+            if code == 1:
+                assert any(word in out for word in ("fault", "halted")), out
+                assert out.rstrip().split(": ")[-1].strip(), out  # a reason after the status
+                hosts.pkm("controller", "reset")  # may itself be refused while the link is bad
+        if kind == "slow":
+            measured += "; " + hosts.lab.qdisc_stats("plant")
+    finally:
+        hosts.lab.clear_loss("plant")
+        hosts.lab.clear_bottleneck("plant")
+    t1 = time.time()
+    record_property("impairment", measured)
+    record_property("outcomes", repr(outcomes))
+    print(f"{kind}: {measured}\noutcomes: {outcomes}")
+    time.sleep(0.5)  # the observers' last windows
+    samples = hosts.joints(t0, t1)
+    assert len(samples) > 100, hosts.logs()
+    assert_inside_limits(samples)
+    states = hosts.states(t0, t1)
+    assert states, hosts.logs()
+    for state in states:
+        if state[1] in HALT_MODES:
+            assert state[3], f"halt or fault without a reason: {state}"
+    # The link is whole again: the machine recovers on command.
+    reset(hosts, only_if_faulted=True)
+    code, out = hosts.move(GOALS[-1])
+    assert code == 0 and "arrived" in out, out
+
+
+def test_link_cut_holds_within_timeouts_and_does_not_resume_by_itself(hosts):
+    controller = parameters.CONTROLLER.defaults()
+    plant = parameters.PLANT.defaults()
+    halt_bound_s = float(controller["feedback_timeout_s"]) + STARTUP_GRACE_S
+    # The plant's command timeout, then a stop from full joint speed at the drives' deceleration.
+    limits = load_machine(None).joint_limits
+    assert limits is not None
+    stop_s = max(a.velocity / (a.acceleration * float(plant["drive_headroom"])) for a in limits.axes)
+    stop_bound_s = float(plant["command_timeout_s"]) + stop_s + STARTUP_GRACE_S
+
+    reset(hosts, only_if_faulted=True)
+    far = (-0.15, -0.10, -0.20)
+    mover = hosts.start("controller", [PKM, "move", *map(str, far), "--feed", "0.04", "--timeout", "40"],
+                        "pkm-move-cut", timeout_s=60)
+    try:
+        assert wait_for(lambda: any(j[4] > 1e-3 for j in hosts.joints(time.time() - 0.5)), 20, 0.05), \
+            "the move did not start: " + text(mover)
+        t_cut = time.time()
+        hosts.lab.cut("plant")
+        time.sleep(max(halt_bound_s, stop_bound_s) + 1.0)
+        t_restore = time.time()
+        hosts.lab.restore("plant")
+        time.sleep(3.0)
+        t_end = time.time()
+    finally:
+        hosts.lab.restore("plant")
+    time.sleep(0.5)
+
+    # The controller halts (or faults) within its feedback timeout, and says why.
+    during = hosts.states(t_cut, t_restore)
+    stops = [s for s in during if s[1] in HALT_MODES]
+    assert stops, f"no halt during the cut: {during}"
+    assert stops[0][0] - t_cut <= halt_bound_s, (stops[0], t_cut)
+    assert stops[0][3], stops[0]
+    # The plant, alone on its host, stops by its command timeout.
+    still = hosts.joints(t_cut + stop_bound_s, t_restore)
+    assert len(still) > 50, "the plant's host stopped publishing"
+    assert motion(still) < ENCODER_S, motion(still)
+    assert_inside_limits(hosts.joints(t_cut, t_end))
+
+    # After the link comes back: no motion until a command says so.
+    after = hosts.joints(t_restore, t_end)
+    assert len(after) > 50
+    resumed = motion(after)
+    last = hosts.states(t_restore, t_end)[-1:]
+    latched = bool(last) and last[0][1] in HALT_MODES
+    if not halts_latch() and (resumed >= ENCODER_S or not latched):
+        pytest.xfail(f"before stale-input halts latch (branch `stop`), a halted move resumes when the "
+                     f"link comes back: {resumed:.3g} m of motion, last state {last}")
+    assert resumed < ENCODER_S, f"moved {resumed:.3g} m by itself after the link came back"
+    assert latched and last[0][3], f"not held with a reason after the link came back: {last}"
+    mover.stop()
+
+    # On command the machine moves again.
+    reset(hosts)
+    if halts_latch():
+        code, out = hosts.pkm("controller", "resume")
+        assert code == 0, out
+    code, out = hosts.move(GOALS[-1])
+    assert code == 0 and "arrived" in out, out
