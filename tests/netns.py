@@ -159,7 +159,7 @@ class NetnsLab:
         before = self.link_bytes(host)
         time.sleep(seconds)
         after = self.link_bytes(host)
-        return tuple(8e-3 * (a - b) / seconds for a, b in zip(after, before, strict=True))  # type: ignore[return-value]
+        return 8e-3 * (after[0] - before[0]) / seconds, 8e-3 * (after[1] - before[1]) / seconds
 
     def set_bottleneck(self, host: str, out_kbit: float, in_kbit: float, latency_ms: float) -> None:
         """A tbf on each direction of the host's link: out_kbit kbit/s on its eth0 (what it sends),

@@ -49,6 +49,10 @@ HALT_MODES = (int(ControllerMode.HALTED), int(ControllerMode.FAULT))
 STARTUP_GRACE_S = 1.0
 """Slack for a process descheduled on a loaded 2-core host, s (on top of the nodes' timeouts)."""
 
+MODULE_TIMEOUT_S = 900
+"""Hard bound of the processes that live for the module (the machine, observers, recorder), s:
+the module takes about a minute alone, several on a 2-core host that other test runs load."""
+
 # Goals inside the useful workspace (centre (0, 0), side 1.32 m turned by 45 degrees).
 GOALS = ((0.10, 0.05, 0.10), (-0.08, 0.10, -0.10), (0.0, 0.0, 0.0))
 
@@ -70,7 +74,8 @@ class Hosts:
         self.bag = log_dir / "hosts.mcap"
         self.recorder: ManagedProcess | None = None
 
-    def start(self, host: str, argv: Sequence[str], name: str, timeout_s: float = 240) -> ManagedProcess:
+    def start(self, host: str, argv: Sequence[str], name: str,
+              timeout_s: float = MODULE_TIMEOUT_S) -> ManagedProcess:
         proc = ManagedProcess(self.lab.exec_argv(host, argv), timeout_s=timeout_s,
                               log_path=self.log_dir / f"{name}-{len(self.procs)}.log", env=self.env)
         self.procs.append(proc)
@@ -198,6 +203,7 @@ def test_moves_arrive_across_hosts_and_the_recorder_host_bags_them(hosts):
     assert recorder.stop() == 0, text(recorder)
 
     from rosbags.highlevel import AnyReader
+
     from test_recorder_support import rosbags_typestore
 
     arrived: list[tuple[float, ...]] = []
@@ -282,11 +288,12 @@ def test_link_cut_holds_within_timeouts_and_does_not_resume_by_itself(hosts):
     stop_bound_s = float(plant["command_timeout_s"]) + stop_s + STARTUP_GRACE_S
 
     reset(hosts, only_if_faulted=True)
-    far = (-0.15, -0.10, -0.20)
-    mover = hosts.start("controller", [PKM, "move", *map(str, far), "--feed", "0.04", "--timeout", "40"],
-                        "pkm-move-cut", timeout_s=60)
+    far = (-0.2, -0.15, -0.2)  # about 8 s from GOALS[-1] at 0.03 m/s: the cut comes mid-move
+    t_sent = time.time()
+    mover = hosts.start("controller", [PKM, "move", *map(str, far), "--feed", "0.03", "--timeout", "60"],
+                        "pkm-move-cut", timeout_s=90)
     try:
-        assert wait_for(lambda: any(j[4] > 1e-3 for j in hosts.joints(time.time() - 0.5)), 20, 0.05), \
+        assert wait_for(lambda: any(j[4] > 1e-3 for j in hosts.joints(t_sent)), 40, 0.05), \
             "the move did not start: " + text(mover)
         t_cut = time.time()
         hosts.lab.cut("plant")
