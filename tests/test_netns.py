@@ -53,6 +53,10 @@ MODULE_TIMEOUT_S = 900
 """Hard bound of the processes that live for the module (the machine, observers, recorder), s:
 the module takes about a minute alone, several on a 2-core host that other test runs load."""
 
+CLI_TIMEOUT_S = 90
+"""Bound of one `./pkm` verb's process beyond its own wait, s: alone it starts in about 2 s; on
+this 2-core host under other test runs (load average 25) start-up alone was measured at 35 s."""
+
 # Goals inside the useful workspace (centre (0, 0), side 1.32 m turned by 45 degrees).
 GOALS = ((0.10, 0.05, 0.10), (-0.08, 0.10, -0.10), (0.0, 0.0, 0.0))
 
@@ -81,21 +85,27 @@ class Hosts:
         self.procs.append(proc)
         return proc
 
-    def pkm(self, host: str, *args: str, timeout_s: float = 40) -> tuple[int | None, str]:
-        """Run one `./pkm` verb on a host to its end (under a timeout); (exit code, output)."""
-        proc = self.start(host, [PKM, *args], f"pkm-{args[0]}", timeout_s=timeout_s)
-        try:
-            proc.popen.wait(timeout_s + 25)
-        finally:
-            proc.stop()
-        return proc.popen.returncode, text(proc)
+    def pkm(self, host: str, *args: str, timeout_s: float = CLI_TIMEOUT_S) -> tuple[int | None, str]:
+        """Run one `./pkm` verb on a host to its end (under a timeout); (exit code, output).
+        Retried (twice) when the fresh client did not discover the machine in its own wait
+        (exit 7 before anything was sent): that is the client's start-up on a loaded host."""
+        for _ in range(3):
+            proc = self.start(host, [PKM, *args], f"pkm-{args[0]}", timeout_s=timeout_s)
+            try:
+                proc.popen.wait(timeout_s + 25)
+            finally:
+                proc.stop()
+            out = text(proc)
+            if not (proc.popen.returncode == EXIT_TIMEOUT and any(
+                    sign in out for sign in ("no controller state within", "service not available"))):
+                break
+        return proc.popen.returncode, out
 
     def move(self, goal: Sequence[float], feed: float = 0.0, timeout_s: float = 30) -> tuple[int | None, str]:
-        """`./pkm move` from the controller's host. The timeouts are generous: on a 2-core host
-        loaded by other test runs a fresh client takes seconds to start and discover."""
+        """`./pkm move` from the controller's host, waiting up to timeout_s (s) for the outcome."""
         x, y, beta = goal
         return self.pkm("controller", "move", f"{x}", f"{y}", f"{beta}", "--feed", f"{feed}",
-                        "--timeout", f"{timeout_s}", timeout_s=timeout_s + 30)
+                        "--timeout", f"{timeout_s}", timeout_s=timeout_s + CLI_TIMEOUT_S)
 
     def lines(self, host: str) -> list[dict]:
         out = []
@@ -177,15 +187,12 @@ def hosts(tmp_path_factory) -> Iterator[Hosts]:
 
 def reset(hosts: Hosts, only_if_faulted: bool = False) -> None:
     """`./pkm reset` from the controller's host; only_if_faulted: only when the newest state is a
-    fault. Retried on a timeout (exit 7): a fresh client discovers the services late on a loaded host."""
+    fault."""
     if only_if_faulted:
         last = hosts.states(time.time() - 2.0)[-1:]
         if last and last[0][1] != int(ControllerMode.FAULT):
             return
-    for _ in range(3):
-        code, out = hosts.pkm("controller", "reset")
-        if code != EXIT_TIMEOUT:
-            break
+    code, out = hosts.pkm("controller", "reset")
     assert code == 0, out
 
 
@@ -291,9 +298,9 @@ def test_link_cut_holds_within_timeouts_and_does_not_resume_by_itself(hosts):
     far = (-0.2, -0.15, -0.2)  # about 8 s from GOALS[-1] at 0.03 m/s: the cut comes mid-move
     t_sent = time.time()
     mover = hosts.start("controller", [PKM, "move", *map(str, far), "--feed", "0.03", "--timeout", "60"],
-                        "pkm-move-cut", timeout_s=90)
+                        "pkm-move-cut", timeout_s=60 + CLI_TIMEOUT_S)
     try:
-        assert wait_for(lambda: any(j[4] > 1e-3 for j in hosts.joints(t_sent)), 40, 0.05), \
+        assert wait_for(lambda: any(j[4] > 1e-3 for j in hosts.joints(t_sent)), CLI_TIMEOUT_S, 0.05), \
             "the move did not start: " + text(mover)
         t_cut = time.time()
         hosts.lab.cut("plant")
@@ -323,18 +330,19 @@ def test_link_cut_holds_within_timeouts_and_does_not_resume_by_itself(hosts):
     assert len(after) > 50
     resumed = motion(after)
     last = hosts.states(t_restore, t_end)[-1:]
-    latched = bool(last) and last[0][1] in HALT_MODES
-    if not halts_latch() and (resumed >= ENCODER_S or not latched):
-        pytest.xfail(f"before stale-input halts latch (branch `stop`), a halted move resumes when the "
-                     f"link comes back: {resumed:.3g} m of motion, last state {last}")
-    assert resumed < ENCODER_S, f"moved {resumed:.3g} m by itself after the link came back"
-    assert latched and last[0][3], f"not held with a reason after the link came back: {last}"
+    held = resumed < ENCODER_S and bool(last) and last[0][1] in HALT_MODES and bool(last[0][3])
     mover.stop()
 
-    # On command the machine moves again.
+    # On command the machine moves again: reset (a latched fault), resume (a latched halt).
     reset(hosts)
     if halts_latch():
         code, out = hosts.pkm("controller", "resume")
-        assert code == 0, out
+        assert code in (0, 1), out  # 1 if the reset already released the halt; the move decides
     code, out = hosts.move(GOALS[-1])
     assert code == 0 and "arrived" in out, out
+
+    if not held and not halts_latch():
+        pytest.xfail(f"before stale-input halts latch (branch `stop`), a halted move resumes when the "
+                     f"link comes back: {resumed:.3g} m of motion, last state {last}")
+    assert resumed < ENCODER_S, f"moved {resumed:.3g} m by itself after the link came back"
+    assert held, f"not held with a reason after the link came back: {last}"
