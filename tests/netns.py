@@ -19,7 +19,7 @@ Impairments of one host's link, both directions (egress of its eth0 and of its b
   netem (CONFIG_NET_SCH_NETEM unset) and no fq/etf, so no qdisc delays a packet by a fixed time;
   a tbf whose rate is below the offered load keeps a standing queue, and a packet waits up to
   queue/rate in it (queueing delay, with tail drops of the excess);
-- cut: the bridge port of the host set down (the host's eth0 loses carrier), and back up.
+- cut: the host's port taken off the bridge (carrier stays up), and put back.
 
 Requires root (CAP_NET_ADMIN) and iproute2; `unavailable_reason()` says why not.
 """
@@ -186,11 +186,14 @@ class NetnsLab:
                        capture_output=True, timeout=20)
 
     def cut(self, host: str) -> None:
-        """Cut the host's link (its bridge port down: the host's eth0 loses carrier)."""
-        _run(["ip", "-n", self.bridge_ns, "link", "set", PORTS[host], "down"])
+        """Cut the host's link: its port leaves the bridge, so nothing passes between the host and
+        the others. Not `ip link set ... down`: a veth that loses carrier also stopped DDS traffic
+        between two processes inside the host (measured: the plant's joint_states to an observer
+        on its own host paused for the 4.5 s of such a cut)."""
+        _run(["ip", "-n", self.bridge_ns, "link", "set", PORTS[host], "nomaster"])
 
     def restore(self, host: str) -> None:
-        _run(["ip", "-n", self.bridge_ns, "link", "set", PORTS[host], "up"])
+        _run(["ip", "-n", self.bridge_ns, "link", "set", PORTS[host], "master", "br0"])
 
     def ping_ms(self, source: str, target: str, count: int = 5) -> list[float]:
         """Round-trip times (ms) of `count` pings from one host to another (lost ones left out;

@@ -303,18 +303,18 @@ def test_link_cut_holds_within_timeouts_and_does_not_resume_by_itself(hosts):
     stop_bound_s = float(plant["command_timeout_s"]) + stop_s + STARTUP_GRACE_S
 
     reset(hosts, only_if_faulted=True)
-    # About 25 s from GOALS[-1] at 0.01 m/s: the cut comes mid-move even when the observer that
-    # sees the motion start runs seconds behind.
+    # About 50 s from GOALS[-1] at 5 mm/s: the cut comes mid-move even when the observer that
+    # sees the motion start runs tens of seconds behind (measured 25 s at load average 35).
     far = (-0.2, -0.15, -0.2)
     t_sent = time.time()
-    mover = hosts.start("controller", [PKM, "move", *map(str, far), "--feed", "0.01", "--timeout", "60"],
-                        "pkm-move-cut", timeout_s=60 + CLI_TIMEOUT_S)
+    mover = hosts.start("controller", [PKM, "move", *map(str, far), "--feed", "0.005", "--timeout", "120"],
+                        "pkm-move-cut", timeout_s=120 + CLI_TIMEOUT_S)
     try:
         assert wait_for(lambda: any(j[4] > 1e-3 for j in hosts.joints(t_sent)), CLI_TIMEOUT_S, 0.05), \
             "the move did not start: " + text(mover)
         t_cut = time.time()
         hosts.lab.cut("plant")
-        time.sleep(max(halt_bound_s, stop_bound_s) + 1.0)
+        time.sleep(max(halt_bound_s, stop_bound_s) + float(plant["input_wait_s"]) + 1.0)
         t_restore = time.time()
         hosts.lab.restore("plant")
         time.sleep(3.0)
@@ -329,8 +329,9 @@ def test_link_cut_holds_within_timeouts_and_does_not_resume_by_itself(hosts):
     assert stops, f"no halt during the cut: {during}"
     assert stops[0][0] - t_cut <= halt_bound_s, (stops[0], t_cut)
     assert stops[0][3], stops[0]
-    # The plant, alone on its host, stops by its command timeout.
-    still = hosts.joints(t_cut + stop_bound_s, t_restore)
+    # The plant, alone on its host, stops by its command timeout. Its stamps are simulated time,
+    # which may run up to input_wait_s behind the clock: the window ends that much before the restore.
+    still = hosts.joints(t_cut + stop_bound_s, t_restore - float(plant["input_wait_s"]))
     assert len(still) >= 3, "the plant's host stopped publishing"
     assert motion(still) < ENCODER_S, motion(still)
     assert_inside_limits(hosts.joints(t_cut, t_end))
