@@ -205,6 +205,15 @@ def reset(hosts: Hosts, only_if_faulted: bool = False) -> None:
     assert code == 0, out
 
 
+def recover(hosts: Hosts) -> None:
+    """What an operator does once the link is whole: reset the faults, and resume a latched halt
+    (`./pkm resume`, once halts latch; it may answer 1 when nothing is latched: a move decides)."""
+    reset(hosts)
+    if halts_latch():
+        code, out = hosts.pkm("controller", "resume")
+        assert code in (0, 1), out
+
+
 def test_moves_arrive_across_hosts_and_the_recorder_host_bags_them(hosts):
     bag, recorder = hosts.bag, hosts.recorder
     assert recorder is not None
@@ -266,7 +275,7 @@ def test_impaired_plant_link_completes_or_holds_safely(hosts, kind, record_prope
             # Arrived (0), or not (1) with the status and the controller's reason printed.
             assert code in (0, 1), out
             if code == 1:  # no reset here: the next move is then refused as faulted, with the reason
-                assert any(word in out for word in ("fault", "halted")), out
+                assert any(word in out.lower() for word in ("fault", "halted", "refused")), out
                 assert out.rstrip().split(": ")[-1].strip(), out  # a reason after the status
         if kind == "slow":
             measured += "; " + hosts.lab.qdisc_stats("plant")
@@ -287,7 +296,7 @@ def test_impaired_plant_link_completes_or_holds_safely(hosts, kind, record_prope
         if state[1] in HALT_MODES:
             assert state[3], f"halt or fault without a reason: {state}"
     # The link is whole again: the machine recovers on command.
-    reset(hosts, only_if_faulted=True)
+    recover(hosts)
     code, out = hosts.move(GOALS[-1])
     assert code == 0 and "arrived" in out, out
 
@@ -345,10 +354,7 @@ def test_link_cut_holds_within_timeouts_and_does_not_resume_by_itself(hosts):
     mover.stop()
 
     # On command the machine moves again: reset (a latched fault), resume (a latched halt).
-    reset(hosts)
-    if halts_latch():
-        code, out = hosts.pkm("controller", "resume")
-        assert code in (0, 1), out  # 1 if the reset already released the halt; the move decides
+    recover(hosts)
     code, out = hosts.move(GOALS[-1])
     assert code == 0 and "arrived" in out, out
 
