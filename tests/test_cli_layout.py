@@ -13,7 +13,7 @@ import sys
 from pkm_controller.cli import verb as verb_package
 from pkm_controller.cli.verb import Verb, discover_verbs
 
-VERBS = {"up", "move", "run", "halt", "enable", "reset", "watch", "demo", "ik", "fk", "record",
+VERBS = {"up", "move", "run", "halt", "resume", "enable", "reset", "watch", "demo", "ik", "fk", "record",
          "replay", "bag info", "bag plot", "bag repair", "design workspace", "design leg",
          "design export", "design plot"}
 

@@ -13,7 +13,14 @@ from typing import Any
 
 import pytest
 
-from pkm_controller.cli.api.program import blended_runs, controller_limits, pause_for_user, run_program
+from pkm_controller.cli.api.exit_codes import EXIT_HALTED
+from pkm_controller.cli.api.program import (
+    blended_runs,
+    controller_limits,
+    pause_for_user,
+    run_program,
+    step_at,
+)
 from pkm_controller.cli.main import EXIT_INPUT, EXIT_OK, EXIT_USAGE, main
 from pkm_controller.part_program import parse_gcode
 
@@ -150,13 +157,27 @@ class _Result:
     status: int = 0
     reason: str = "ok"
     elapsed_s: float = 0.0
+    state: Any = None
 
 
 @dataclass
 class _FakeClient:
-    """Records what run_program sends; every command arrives."""
+    """Records what run_program sends; every command arrives; the machine never stops by itself
+    (`stop_after`: the number of stopped() looks after which it reports a latched halt)."""
 
     sent: list[tuple[str, int]] = field(default_factory=list)
+    stop_after: int | None = None
+    looks: int = 0
+
+    def get(self, key: str) -> Any:
+        return None
+
+    def stopped(self, after_ns: int = 0) -> _Result | None:
+        self.looks += 1
+        if self.stop_after is None or self.looks <= self.stop_after:
+            return None
+        return _Result(outcome="halted", ok=False, status=11,
+                       reason="halted: halt requested (halt service); commands are refused until resume")
 
     def send_setpoint(self, x: float, y: float, beta: float, feed: float = 0.0) -> int:
         self.sent.append(("setpoint", 1))
@@ -239,3 +260,47 @@ def test_a_refused_waypoint_is_reported_with_its_program_line(capsys: pytest.Cap
     assert code == 1
     assert verdict == ("line 3 (G1 X20): refused: REFUSED_OUTSIDE_WORKSPACE: "
                        "waypoint 1: (0.02, 0, 0) is outside the useful workspace")
+
+
+def test_a_halt_during_a_dwell_ends_the_run_at_once_naming_the_line() -> None:
+    # Issue 9: a running `./pkm run` did not notice a halt and waited for its timeout. A dwell
+    # of 30 s is cut short by a halt seen on the 3rd look (every 20 ms).
+    import time
+
+    steps = parse_gcode("G21 G90 F600\nG1 X10\nG4 P30\nG1 X20\n")
+    client = _FakeClient(stop_after=3)
+    t0 = time.monotonic()
+    code, verdict = run_program(client, steps, 60.0, verbose=False)
+    assert time.monotonic() - t0 < 5.0
+    assert code == EXIT_HALTED
+    assert verdict.startswith("line 3 (G4 P30): halted: REFUSED_HALTED: halted: halt requested")
+    assert client.sent == [("setpoint", 1)]  # the move after the dwell was never sent
+
+
+def test_a_machine_halted_before_the_run_sends_nothing() -> None:
+    client = _FakeClient(stop_after=0)
+    code, verdict = run_program(client, parse_gcode("G21 G90 F600\nG1 X10\n"), 60.0, verbose=False)
+    assert code == EXIT_HALTED and client.sent == []
+    assert verdict.startswith("line 2 (G1 X10): not started: halted: REFUSED_HALTED")
+
+
+def test_a_stop_on_a_blended_run_names_the_waypoint_it_was_going_to() -> None:
+    steps = parse_gcode("G21 G90 G64 F600\nG1 X10\nG1 X20 Y10\nG1 X30 Y10\n")
+    start = (0.0, 0.0, 0.0)
+    assert step_at(steps, start, (0.005, 0.0, 0.0)).line == 2
+    assert step_at(steps, start, (0.015, 0.004, 0.0)).line == 3
+    assert step_at(steps, start, (0.029, 0.0101, 0.0)).line == 4
+
+    @dataclass
+    class _StateOnTheWay:
+        reference_tool: tuple[float, float, float] = (0.015, 0.005, 0.0)
+
+    @dataclass
+    class _HaltingClient(_FakeClient):
+        def wait_result(self, stamp: int, timeout_s: float) -> _Result:
+            return _Result(outcome="halted", ok=False, status=11, state=_StateOnTheWay(),
+                           reason="halted: interrupted by the client (Ctrl-C); commands are refused")
+
+    code, verdict = run_program(_HaltingClient(), steps, 60.0, verbose=False)
+    assert code == EXIT_HALTED
+    assert verdict.startswith("line 3 (G1 X20 Y10): halted: REFUSED_HALTED: halted: interrupted")

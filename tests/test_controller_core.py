@@ -101,6 +101,9 @@ def test_a_halt_lets_the_machine_move_away_again() -> None:
     machine.send(setpoint(0.0, 0.89, 0.0, feed=0.2))
     machine.run(8.0)
     assert machine.states[-1].mode == ControllerMode.HALTED
+    # The watchdog's halt near the band is not latched (moving away is allowed, as MoveIt Servo).
+    assert machine.states[-1].status == CommandStatus.HALTED_BY_WATCHDOG
+    assert not machine.controller.latch.latched
     machine.send(setpoint(0.0, 0.0, 0.0, feed=0.2))
     assert machine.run_until_arrived(15.0)
     assert machine.states[-1].reference_tool == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
@@ -203,19 +206,156 @@ def test_a_late_period_catches_up_in_limiter_time_but_never_jumps() -> None:
     assert 0.0 < state.reference_tool[0] - before <= 0.2 * 0.012 + 1e-9
 
 
-def test_stale_feedback_holds_and_the_watchdog_silence_halts() -> None:
-    machine = SimulatedMachine()
+def _moving_machine(**overrides: object) -> SimulatedMachine:
+    """A machine 0.3 s into a move toward x = 0.2 m at 0.2 m/s (at full speed by then)."""
+    machine = SimulatedMachine(**overrides)  # type: ignore[arg-type]
     machine.run(0.05)
     machine.send(setpoint(0.2, 0.0, 0.0, feed=0.2))
     machine.run(0.3)
+    return machine
+
+
+def _tool_speed(machine: SimulatedMachine) -> float:
+    a, b = machine.states[-2].reference_tool, machine.states[-1].reference_tool
+    return math.dist(a, b) / machine.period_s
+
+
+def _assert_latched(state: controller_core.ControllerState | None, words: str) -> None:
+    assert state is not None
+    assert state.mode == ControllerMode.HALTED and state.status == CommandStatus.REFUSED_HALTED, state
+    assert words in state.reason and "refused until resume" in state.reason, state.reason
+
+
+def test_a_halt_latches_until_resume_and_refuses_commands_meanwhile() -> None:
+    # Issue 9: "./pkm halt lasts until the next setpoint".
+    machine = _moving_machine()
+    speed, x_at_halt = _tool_speed(machine), machine.states[-1].reference_tool[0]
+    assert speed > 0.1
+    assert "refused until resume" in machine.controller.halt()
+    machine.run(0.5)
+    _assert_latched(machine.states[-1], controller_core.HALT_BY_SERVICE)
+    assert any(e.severity == "warning" and "latched" in e.text for e in machine.events)
+    held = machine.states[-1].reference_tool
+    # Decelerated at the limit (within the braking distance at max_accel) and stopped short.
+    max_accel = machine.controller_config.limiter.max_accel
+    assert 0.0 < held[0] - x_at_halt <= speed ** 2 / (2 * max_accel) * 1.05 + 1e-4
+    assert held[0] < 0.2 - 1e-3
+    # A setpoint while halted is refused with the reason, matched by its stamp; nothing moves.
+    machine.send(setpoint(0.0, 0.1, 0.0, stamp_ns=machine.now_ns))
+    state = machine.step()
+    _assert_latched(state, controller_core.HALT_BY_SERVICE)
+    assert state is not None and state.last_command_stamp_ns == machine.now_ns - machine.period_ns
+    machine.send(trajectory_command([(0.0, 0.0, 0.1, 0.0, 0.1)]))
+    machine.run(1.0)
+    assert machine.states[-1].reference_tool == pytest.approx(held, abs=1e-12)
+    # A second halt keeps the first reason.
+    assert machine.controller.halt(controller_core.HALT_BY_CLIENT_INTERRUPT).startswith("already halted")
+    # Resume clears it, the halted move is not continued, and the next setpoint is accepted.
+    ok, message = machine.controller.resume()
+    assert ok and "resumed" in message
+    machine.run(0.5)
+    state = machine.states[-1]
+    assert (state.mode, state.status) == (ControllerMode.HOLD, CommandStatus.OK), state
+    assert state.reference_tool == pytest.approx(held, abs=1e-12)
+    assert machine.controller.resume() == (True, "not halted: nothing to resume")
+    machine.send(setpoint(0.0, 0.1, 0.0))
+    assert machine.run_until_arrived(10.0)
+
+
+def test_an_interrupted_client_halt_names_the_interrupt() -> None:
+    machine = _moving_machine()
+    machine.controller.halt(controller_core.HALT_BY_CLIENT_INTERRUPT)
+    machine.run(0.5)
+    _assert_latched(machine.states[-1], "interrupted by the client (Ctrl-C)")
+    assert _tool_speed(machine) == 0.0
+
+
+def test_a_stale_feedback_halt_latches_and_the_old_goal_is_not_resumed() -> None:
+    # Issue 9: "after a stale-feedback halt the controller resumed the old goal by itself".
+    machine = _moving_machine()
     machine.deliver_feedback = False
     machine.run(0.5)
-    last = machine.states[-1]
-    assert last.mode == ControllerMode.HALTED and "joint_states stale" in last.reason
+    _assert_latched(machine.states[-1], "joint_states stale")
+    ok, message = machine.controller.resume()
+    assert not ok and "joint_states stale" in message  # not while the cause lasts
     machine.deliver_feedback = True
+    machine.run(1.0)
+    held = machine.states[-1].reference_tool
+    _assert_latched(machine.states[-1], "joint_states stale")
+    machine.run(1.0)
+    assert machine.states[-1].reference_tool == pytest.approx(held, abs=1e-12)
+    assert held[0] < 0.2 - 1e-3  # the old goal was dropped
+    ok, _ = machine.controller.resume()
+    assert ok
+    machine.run(1.0)
+    assert machine.states[-1].mode == ControllerMode.HOLD
+    assert machine.states[-1].reference_tool == pytest.approx(held, abs=1e-12)
+    machine.send(setpoint(0.2, 0.0, 0.0, feed=0.2))
+    assert machine.run_until_arrived(10.0)
+
+
+def test_a_silent_watchdog_latches_a_halt_of_a_motion() -> None:
+    machine = _moving_machine()
     machine.deliver_watchdog = False
     machine.run(1.0)
-    assert "watchdog silent" in machine.states[-1].reason
+    _assert_latched(machine.states[-1], "watchdog silent")
+    machine.deliver_watchdog = True
+    machine.run(0.5)
+    held = machine.states[-1].reference_tool
+    _assert_latched(machine.states[-1], "watchdog silent")
+    machine.run(0.5)
+    assert machine.states[-1].reference_tool == pytest.approx(held, abs=1e-12)
+    assert machine.controller.resume()[0]
+
+
+def test_a_stale_input_at_rest_refuses_commands_while_it_lasts_and_latches_nothing() -> None:
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    rest = machine.states[-1].reference_tool
+    machine.deliver_watchdog = False
+    machine.run(1.0)
+    state = machine.states[-1]
+    assert state.mode == ControllerMode.HALTED and "watchdog silent" in state.reason
+    machine.send(setpoint(0.1, 0.0, 0.0))
+    state = machine.step()
+    assert state is not None and state.status == CommandStatus.REFUSED_HALTED
+    assert "watchdog silent" in state.reason and "while it lasts" in state.reason
+    machine.deliver_watchdog = True
+    machine.run(0.5)
+    # The refused setpoint does not run once the watchdog is back; nothing was latched.
+    assert machine.states[-1].reference_tool == pytest.approx(rest, abs=1e-12)
+    assert not machine.controller.latch.latched
+    machine.send(setpoint(0.1, 0.0, 0.0))
+    assert machine.run_until_arrived(10.0)
+
+
+def test_a_watchdog_not_yet_heard_at_start_latches_nothing() -> None:
+    machine = SimulatedMachine()
+    machine.deliver_watchdog = False
+    machine.run(1.0)
+    machine.send(setpoint(0.1, 0.0, 0.0))
+    state = machine.step()
+    assert state is not None and state.status == CommandStatus.HALTED_BY_WATCHDOG  # accepted, waiting
+    assert not machine.controller.latch.latched
+    machine.deliver_watchdog = True
+    assert machine.run_until_arrived(10.0)
+
+
+def test_resume_is_refused_while_faulted_and_reset_clears_the_fault_and_the_halt() -> None:
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    machine.controller.halt()
+    machine.now_ns += machine.period_ns
+    outputs = machine.controller.update(machine.now_ns, ControllerInputs(plant_fault="axis rho2: stuck"))
+    assert outputs.state is not None and outputs.state.mode == ControllerMode.FAULT
+    ok, message = machine.controller.resume()
+    assert not ok and "reset_faults" in message
+    ok, _ = machine.controller.reset_faults()
+    assert ok and not machine.controller.latch.latched
+    state = machine.step()
+    assert state is not None and (state.mode, state.status) == (ControllerMode.HOLD, CommandStatus.OK)
+    machine.send(setpoint(0.1, 0.0, 0.0))
+    assert machine.run_until_arrived(10.0)
 
 
 def test_a_following_error_faults_and_the_command_takes_the_measured_position() -> None:

@@ -27,6 +27,7 @@ event = st.one_of(
     st.tuples(st.just("setpoint"), inside, st.floats(0.0, 0.2), st.just("pkm_base"), st.just(0)),
     st.tuples(st.just("trajectory"), st.lists(st.tuples(st.floats(0.0, 2.0), pose, feed), max_size=4)),
     st.tuples(st.just("halt")),
+    st.tuples(st.just("resume")),
     st.tuples(st.just("drop_feedback"), st.booleans()),
     st.tuples(st.just("run"), st.integers(1, 400)),
 )
@@ -52,6 +53,8 @@ def test_no_command_outside_the_limits_or_the_safe_region(events):
             machine.send(trajectory_command(points, stamp_ns=machine.now_ns))
         elif kind == "halt":
             machine.controller.halt()
+        elif kind == "resume":
+            machine.controller.resume()
         elif kind == "drop_feedback":
             machine.deliver_feedback = not e[1]
         else:

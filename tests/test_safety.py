@@ -217,12 +217,12 @@ def test_status_labels_are_the_constant_names_and_every_code_has_one() -> None:
         for member in enum_type:
             assert enum_type.label_of(member.value) == member.name
     assert CommandStatus.label_of(3) == "REFUSED_STALE" and WatchdogStatus.label_of(-1) == "INVALID_INPUT"
-    assert CommandStatus.label_of(11) == "11" and WatchdogStatus.label_of(3) == "3"
+    assert CommandStatus.label_of(99) == "99" and WatchdogStatus.label_of(3) == "3"
 
 
-def test_the_refusals_are_the_refused_codes_one_to_eight() -> None:
+def test_the_refusals_are_the_refused_codes() -> None:
     refusals = [code for code in range(-2, 13) if CommandStatus.is_refusal(code)]
-    assert refusals == list(range(1, 9))
+    assert refusals == [*range(1, 9), 11]
     assert all(CommandStatus(code).name.startswith("REFUSED_") for code in refusals)
 
 

@@ -6,15 +6,14 @@ find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 
+# Services are the standard ones (std_srvs Trigger and SetBool), as ros2_control and most drivers
+# use: no custom service types.
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ToolSetpoint.msg"
   "msg/ToolWaypoint.msg"
   "msg/ToolTrajectory.msg"
   "msg/SingularityMargins.msg"
   "msg/ControllerState.msg"
-  "srv/SetEnabled.srv"
-  "srv/Halt.srv"
-  "srv/ResetFaults.srv"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

@@ -4,7 +4,7 @@
   <name>pkm_interfaces</name>
   <version>0.1.0</version>
   <description>Messages and services of the pkm parallel-kinematics machine tool: tool setpoints
-    and trajectories, singularity margins, controller state, enable/halt/reset services.</description>
+    and trajectories, singularity margins, controller state (the services use std_srvs).</description>
   <maintainer email="dev@pkm.example.com">pkm developers</maintainer>
   <license>Apache-2.0</license>
 

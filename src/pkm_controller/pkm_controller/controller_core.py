@@ -19,7 +19,16 @@ One period, as named steps (see `update`):
 5. next command: step the limiter (catching up a late period) and check the new pose once
    (safety.check_pose: workspace, beta range, IK, joint travel, margin); a pose that fails is never
    sent: the reference stays on the last good one;
-6. status and mode, by priority: fault, disabled, refusal, watchdog halt, motion.
+6. status and mode, by priority: fault, disabled, latched halt, refusal, watchdog halt, motion.
+
+Stop means stopped (issue 9): a halt latches (`HaltLatch`): the halt service, a client that was
+interrupted (Ctrl-C), and a stale input (joint feedback, or the watchdog silent or reporting stale
+input after it has spoken) that interrupts a motion. The move is dropped (the limiter decelerates
+at its limits and holds), every command is refused with REFUSED_HALTED and the reason, and only
+`resume()` clears it (refused while faulted: faults need `reset_faults()`, which clears both). A
+stale input at rest stops nothing and latches nothing; commands are refused while it lasts. The
+watchdog's slow-down and halt near the margin band are not latched here (moving away is allowed,
+as in MoveIt Servo).
 
 Times: now_ns is the clock of the header stamps (ns); timeouts are measured on it.
 Units: m, rad, s.
@@ -62,6 +71,10 @@ class ControllerMode(MessageEnum):
     TRAJECTORY = 3
     HALTED = 4
     FAULT = 5
+
+
+_WATCHDOG_INPUT_PROBLEMS = (WatchdogStatus.STALE_INPUT, WatchdogStatus.INVALID_INPUT)
+"""Watchdog verdicts about its inputs (not about the margins): stale inputs that halt."""
 
 
 class CommandKind(enum.Enum):
@@ -208,6 +221,42 @@ class ControllerOutputs:
     events: tuple[Event, ...] = ()
 
 
+HALT_BY_SERVICE = "halt requested (halt service)"
+"""Reason of a halt through the controller's halt service (`./pkm halt`, `ros2 service call`)."""
+HALT_BY_CLIENT_INTERRUPT = "interrupted by the client (Ctrl-C)"
+"""Reason of a halt through the interrupt service: a client (`./pkm move`, `./pkm run`) got
+SIGINT or SIGTERM while the motion it started was running."""
+
+
+@dataclass(slots=True)
+class HaltLatch:
+    """A halt that holds until it is cleared (resume or reset_faults), never by itself.
+
+    reason: why the machine was halted ("" = not latched); the first cause is kept, since it is
+    the one that stopped the machine. since_ns: when it latched (ns, the core's clock)."""
+
+    reason: str = ""
+    since_ns: int = 0
+
+    @property
+    def latched(self) -> bool:
+        return bool(self.reason)
+
+    def latch(self, reason: str, now_ns: int) -> bool:
+        """Latch with reason unless already latched; True when this call latched it."""
+        if self.reason:
+            return False
+        self.reason, self.since_ns = reason or "halted", now_ns
+        return True
+
+    def clear(self) -> None:
+        self.reason, self.since_ns = "", 0
+
+    def refusal(self) -> str:
+        """The reason a command gets (and the state shows) while latched."""
+        return f"halted: {self.reason}; commands are refused until resume"
+
+
 _NAN3: Vec3 = (math.nan, math.nan, math.nan)
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
@@ -228,6 +277,11 @@ class ControllerCore:
         self.last_command_stamp_ns = 0
         self.motion_mode = ControllerMode.HOLD
         self.halt_reason = ""  # why the scale is 0 this period ("" = not halted)
+        self.latch = HaltLatch()
+        self.stale_reason = ""  # a stale input of the last period ("" = inputs fresh)
+        self._watchdog_armed = False  # a usable verdict came: its silence from now on is stale
+        self._now_ns = 0  # the last period's time, for requests between periods
+        self._pending_events: list[Event] = []  # events of requests, logged with the next period
         self.refusals = 0
         self.watchdog_scale = 1.0
         self.feedback_joints: Vec3 | None = None
@@ -258,35 +312,75 @@ class ControllerCore:
             self.limiter.hold()
         return "enabled" if self.enabled else "disabled: holding"
 
-    def halt(self) -> str:
-        """Stop the current motion: decelerate to rest and hold."""
-        if self.limiter is not None:
-            self.limiter.hold()
-        self.goal = self.reference
-        return "halting: decelerating to rest and holding"
+    def halt(self, reason: str = HALT_BY_SERVICE) -> str:
+        """Stop the current motion (decelerate to rest at the limits, hold) and latch: commands
+        are refused until resume(). Returns a message."""
+        if not self._latch(reason, self._now_ns):
+            return f"already halted: {self.latch.reason}; call resume to go on"
+        return f"halted: {reason}: decelerating to rest; commands are refused until resume"
+
+    def resume(self) -> tuple[bool, str]:
+        """Clear a latched halt: commands are accepted again (the halted move is not continued).
+        (False, why) while faulted (reset_faults clears faults) or while the input that halted
+        the machine is still stale."""
+        if self.fault_reason:
+            return False, f"faulted: {self.fault_reason} (call reset_faults)"
+        if not self.latch.latched:
+            return True, "not halted: nothing to resume"
+        if self.stale_reason:
+            return False, f"cannot resume: {self.stale_reason}"
+        reason = self.latch.reason
+        self._clear_latch()
+        self._pending_events.append(Event("info", f"resumed after the halt ({reason})"))
+        return True, f"resumed after the halt ({reason}): commands are accepted; holding"
 
     def reset_faults(self) -> tuple[bool, str]:
-        """Clear a fault and hold at the measured pose; (False, why) without valid feedback."""
+        """Clear a fault and a latched halt and hold at the measured pose; (False, why) without
+        valid feedback."""
         if self.limiter is None or self.feedback_pose is None:
             return False, "no valid feedback: cannot reset"
         self.fault_reason = ""
+        self._clear_latch()
         self.monitor.reset()
         self._hold_at(self.feedback_pose)
         return True, "faults cleared; holding at the measured pose"
+
+    def _latch(self, reason: str, now_ns: int) -> bool:
+        """Latch a halt, drop the move (the limiter brakes at its limits and holds)."""
+        if not self.latch.latch(reason, now_ns):
+            return False
+        if self.limiter is not None:
+            self.limiter.hold()
+        self.goal = self.reference
+        self.motion_mode = ControllerMode.HOLD
+        self._pending_events.append(Event("warning", f"halted (latched until resume): {reason}"))
+        return True
+
+    def _clear_latch(self) -> None:
+        self.latch.clear()
+        if self.command_status == CommandStatus.REFUSED_HALTED:
+            # The refusals of the halt end with it; other refusals keep their status.
+            self.command_status, self.command_reason = CommandStatus.OK, ""
 
     # --- the control period ----------------------------------------------------------------
 
     def update(self, now_ns: int, inputs: ControllerInputs) -> ControllerOutputs:
         """One control period at time now_ns (ns on the stamps' clock)."""
-        self._events = []
+        self._events, self._pending_events = self._pending_events, []
+        self._now_ns = now_ns
         self._read_inputs(now_ns, inputs)
         if self.limiter is None and not self._start(now_ns):
             for command in inputs.commands:
                 self._events.append(Event("warning", f"{command.kind.value} ignored: no joint feedback yet"))
             return ControllerOutputs(None, tuple(self._events))
+        self.stale_reason = self._stale_input(now_ns)
         for command in inputs.commands:
             self._accept_command(now_ns, command)
         feedback_stale = self._check_faults(now_ns)
+        if self.stale_reason and not self._at_rest():
+            self._latch(self.stale_reason, now_ns)  # a stale input interrupted a motion
+        self._events.extend(self._pending_events)
+        self._pending_events = []
         scale = self._compose_scale(now_ns, feedback_stale)
         self._next_command(now_ns, scale, feedback_stale)
         return ControllerOutputs(self._state(now_ns), tuple(self._events))
@@ -306,6 +400,8 @@ class ControllerCore:
             self.watchdog_t_ns = now_ns
             scale = inputs.watchdog.velocity_scale
             self.watchdog_scale = scale if math.isfinite(scale) else 0.0
+            if inputs.watchdog.status not in _WATCHDOG_INPUT_PROBLEMS:
+                self._watchdog_armed = True
         if inputs.plant_fault and not self.fault_reason:
             self._fault(f"plant fault: {inputs.plant_fault}")
 
@@ -320,6 +416,33 @@ class ControllerCore:
         self._step_clock_ns = now_ns
         self._measure_reference_margin()
         return True
+
+    def _stale_input(self, now_ns: int) -> str:
+        """Why an input is stale now ("" when none is): joint feedback silent beyond
+        feedback_timeout_s; once the watchdog has given a usable verdict, its silence beyond
+        watchdog_timeout_s or a verdict of stale or invalid input (before that, at start, it only
+        holds the scale at 0)."""
+        age = self.feedback_age_s(now_ns)
+        if age > self.config.feedback_timeout_s:
+            limit = self.config.feedback_timeout_s
+            return f"joint_states stale: no feedback for {age:.3f} s (limit {limit:g} s)"
+        if not (self.config.require_watchdog and self._watchdog_armed):
+            return ""
+        assert self.watchdog_t_ns is not None and self.watchdog_verdict is not None
+        silent = (now_ns - self.watchdog_t_ns) * 1e-9
+        if silent > self.config.watchdog_timeout_s:
+            return f"watchdog silent for {silent:.3f} s (limit {self.config.watchdog_timeout_s:g} s)"
+        if self.watchdog_verdict.status in _WATCHDOG_INPUT_PROBLEMS:
+            return f"watchdog: {self.watchdog_verdict.reason}"
+        return ""
+
+    def _at_rest(self) -> bool:
+        """True when the reference is at rest with no move left (no goal, or at the goal)."""
+        assert self.limiter is not None
+        if self.limiter.velocity != _ZERO3:
+            return False
+        goal = self.limiter.goal
+        return goal is None or math.dist(goal, self.limiter.pose) <= self.config.limiter.arrival_tolerance
 
     def _measure_reference_margin(self) -> None:
         """Combined margin of the reference where no step check gave it (start, reset)."""
@@ -337,6 +460,13 @@ class ControllerCore:
             return
         if self.fault_reason:
             self._refuse(command, CommandStatus.FAULT, f"faulted: {self.fault_reason} (call reset_faults)")
+            return
+        if self.latch.latched:
+            self._refuse(command, CommandStatus.REFUSED_HALTED, self.latch.refusal())
+            return
+        if self.stale_reason:
+            self._refuse(command, CommandStatus.REFUSED_HALTED,
+                         f"halted: {self.stale_reason}; commands are refused while it lasts")
             return
         if not command.points:
             self._refuse(command, CommandStatus.REFUSED_NON_FINITE, "trajectory has no points")
@@ -420,6 +550,7 @@ class ControllerCore:
         self.reference_velocity = _ZERO3
         self.joint_velocity = _ZERO3
         self.goal = pose
+        self.motion_mode = ControllerMode.HOLD
         self._measure_reference_margin()
 
     # 4. scale -------------------------------------------------------------------------------
@@ -529,11 +660,14 @@ class ControllerCore:
     # 6. status ------------------------------------------------------------------------------
 
     def status_and_mode(self) -> tuple[ControllerMode, CommandStatus, str]:
-        """(mode, status, reason) by priority: fault, disabled, refusal, watchdog halt, motion."""
+        """(mode, status, reason) by priority: fault, disabled, latched halt, refusal, watchdog
+        halt, motion."""
         if self.fault_reason:
             return ControllerMode.FAULT, CommandStatus.FAULT, self.fault_reason
         if not self.enabled:
             return ControllerMode.DISABLED, self.command_status, self.command_reason or "disabled"
+        if self.latch.latched:
+            return ControllerMode.HALTED, CommandStatus.REFUSED_HALTED, self.latch.refusal()
         # A refusal keeps its status until the next command (the client matches it by stamp);
         # a watchdog halt then shows in the mode.
         if self.command_status != CommandStatus.OK:

@@ -51,3 +51,7 @@ class RosEnvironmentError(PkmError):
 
 class CommandTimeout(PkmError):
     """A command that waited for the machine longer than its timeout."""
+
+
+class Interrupted(PkmError):
+    """The CLI got SIGINT (Ctrl-C) or SIGTERM; the message says what it did about it."""

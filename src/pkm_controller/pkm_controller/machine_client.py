@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import dataclasses
 import math
 import threading
 import time
@@ -18,12 +19,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from pkm_controller import conversions, topics
+from pkm_controller.controller_core import ControllerMode
 from pkm_controller.safety import CommandStatus
 
 
 @dataclass(frozen=True)
 class MoveResult:
-    """Outcome of one command: outcome is "arrived", "refused", "halted", "fault" or "timeout"."""
+    """Outcome of one command: outcome is "arrived", "refused", "halted" (a latched halt, or the
+    watchdog's halt near the band), "fault" or "timeout"."""
 
     outcome: str
     status: int
@@ -68,6 +71,8 @@ class MachineClient:
         self.diagnostics: dict[str, Any] = {}
         self.aggregated: dict[str, Any] = {}  # the newest /diagnostics_agg array, by status name
         self._listeners: list[Callable[[str, Any], None]] = []
+        self._service_clients: dict[str, Any] = {}  # prepared service clients, kept until close
+        self.commands_sent = 0  # setpoints and trajectories published (or about to be)
         stream = conversions.qos_profile(topics.STREAM_QOS)
         command = conversions.qos_profile(topics.COMMAND_QOS)
         self.setpoint_pub = self.node.create_publisher(ToolSetpoint, topics.TOOL_SETPOINT.name, command)
@@ -181,6 +186,7 @@ class MachineClient:
         """Publish one ToolSetpoint (m, m, rad, m/s); returns the stamp it carries."""
         self._wait_matched(self.setpoint_pub, topics.TOOL_SETPOINT.name)
         stamp = self.now() if stamp is None else stamp
+        self.commands_sent += 1  # before the publish: an interrupt from here on must halt
         self.setpoint_pub.publish(conversions.make_setpoint(x, y, beta, feed=feed, stamp=stamp,
                                                             frame_id=frame_id))
         return stamp
@@ -190,21 +196,43 @@ class MachineClient:
         """Publish one ToolTrajectory of (t s, x m, y m, beta rad, feed m/s); returns its stamp."""
         self._wait_matched(self.trajectory_pub, topics.TOOL_TRAJECTORY.name)
         stamp = self.now()
+        self.commands_sent += 1
         self.trajectory_pub.publish(conversions.make_trajectory(waypoints, stamp=stamp, frame_id=frame_id))
         return stamp
 
+    def stopped(self, after_ns: int = 0) -> MoveResult | None:
+        """The machine stopped for every command, as the newest ControllerState stamped at or after
+        after_ns (ns, ROS time) shows: a fault ("fault") or a latched halt ("halted": mode HALTED,
+        status REFUSED_HALTED, until resume); None otherwise (or without such a state)."""
+        state = self.get("state")
+        if state is None or conversions.time_to_ns(state.header.stamp) < after_ns:
+            return None
+        if state.mode == ControllerMode.FAULT or state.status == CommandStatus.FAULT:
+            return MoveResult("fault", CommandStatus.FAULT, state.reason, state, 0.0)
+        if state.mode == ControllerMode.HALTED and state.status == CommandStatus.REFUSED_HALTED:
+            return MoveResult("halted", state.status, state.reason, state, 0.0)
+        return None
+
     def wait_result(self, stamp: Any, timeout_s: float, halt_grace_s: float = 1.5) -> MoveResult:
-        """Follow ControllerState until the command with `stamp` arrives, is refused, faults, or
-        stays halted by the watchdog for halt_grace_s (s)."""
+        """Follow ControllerState until the command with `stamp` arrives or is refused, or the
+        machine faults or latches a halt (at once, in states stamped after the command), or it
+        stays halted by the watchdog near the margin band for halt_grace_s (s): the watchdog's
+        halt lets a motion away from the band go on, so a moment of it is not the end."""
         t0 = time.monotonic()
+        sent_ns = conversions.time_to_ns(stamp)
         halted_since: float | None = None
         state = None
         while time.monotonic() - t0 < timeout_s:
             state = self.get("state")
+            elapsed = time.monotonic() - t0
+            stopped = self.stopped(sent_ns)
+            if stopped is not None:
+                return dataclasses.replace(stopped, elapsed_s=elapsed)
             if state is not None and conversions.same_stamp(state.last_command_stamp, stamp):
-                elapsed = time.monotonic() - t0
                 if state.status == CommandStatus.FAULT:
                     return MoveResult("fault", state.status, state.reason, state, elapsed)
+                if state.status == CommandStatus.REFUSED_HALTED:
+                    return MoveResult("halted", state.status, state.reason, state, elapsed)
                 if CommandStatus.is_refusal(state.status):
                     return MoveResult("refused", state.status, state.reason, state, elapsed)
                 if state.status == CommandStatus.HALTED_BY_WATCHDOG:
@@ -229,7 +257,9 @@ class MachineClient:
 
     def call(self, service: str, srv_type: Any, request: Any, timeout_s: float = 5.0) -> Any:
         """Call a service; None when it is not available or does not answer in time."""
-        client = self.node.create_client(srv_type, service)
+        with self._lock:
+            prepared = self._service_clients.get(service)
+        client = prepared if prepared is not None else self.node.create_client(srv_type, service)
         try:
             if not client.wait_for_service(timeout_sec=timeout_s):
                 return None
@@ -239,7 +269,8 @@ class MachineClient:
                 time.sleep(0.01)
             return future.result() if future.done() else None
         finally:
-            self.node.destroy_client(client)
+            if prepared is None:
+                self.node.destroy_client(client)
 
     def set_parameters(self, node_name: str, values: dict[str, Any],
                        timeout_s: float = 5.0) -> list[Any] | None:
@@ -253,19 +284,37 @@ class MachineClient:
         return None if response is None else list(response.results)
 
     def enable(self, enable: bool = True) -> Any:
-        from pkm_interfaces.srv import SetEnabled
-        return self.call(topics.CONTROLLER_ENABLE[0], SetEnabled, SetEnabled.Request(enable=enable))
+        """The controller's enable service (std_srvs/SetBool); its response or None."""
+        from std_srvs.srv import SetBool
+        return self.call(topics.CONTROLLER_ENABLE[0], SetBool, SetBool.Request(data=enable))
 
     def halt(self) -> Any:
-        from pkm_interfaces.srv import Halt
-        return self.call(topics.CONTROLLER_HALT[0], Halt, Halt.Request())
+        """Halt and latch (std_srvs/Trigger): commands are refused until resume."""
+        return self._trigger(topics.CONTROLLER_HALT[0])
+
+    def interrupt(self, timeout_s: float = 5.0) -> Any:
+        """Halt and latch with the reason "interrupted by the client" (std_srvs/Trigger)."""
+        return self._trigger(topics.CONTROLLER_INTERRUPT[0], timeout_s)
+
+    def resume(self) -> Any:
+        """Clear a latched halt (std_srvs/Trigger); refused while faulted."""
+        return self._trigger(topics.CONTROLLER_RESUME[0])
 
     def reset_faults(self) -> tuple[Any, Any]:
         """Reset the plant first (its latch), then the controller; both responses."""
-        from pkm_interfaces.srv import ResetFaults
-        plant = self.call(topics.PLANT_RESET_FAULTS[0], ResetFaults, ResetFaults.Request())
-        controller = self.call(topics.CONTROLLER_RESET_FAULTS[0], ResetFaults, ResetFaults.Request())
-        return plant, controller
+        return self._trigger(topics.PLANT_RESET_FAULTS[0]), self._trigger(topics.CONTROLLER_RESET_FAULTS[0])
+
+    def prepare_service(self, service: str) -> None:
+        """Create the client of a Trigger service now, so that a later call (the halt on Ctrl-C)
+        does not wait for the service's discovery."""
+        from std_srvs.srv import Trigger
+        with self._lock:
+            if service not in self._service_clients:
+                self._service_clients[service] = self.node.create_client(Trigger, service)
+
+    def _trigger(self, service: str, timeout_s: float = 5.0) -> Any:
+        from std_srvs.srv import Trigger
+        return self.call(service, Trigger, Trigger.Request(), timeout_s)
 
 
 def tool_error(state: Any) -> float:

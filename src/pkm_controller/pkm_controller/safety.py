@@ -83,11 +83,12 @@ class CommandStatus(MessageEnum):
     REFUSED_DISABLED = 8
     HALTED_BY_WATCHDOG = 9
     FAULT = 10
+    REFUSED_HALTED = 11
 
     @classmethod
     def is_refusal(cls, code: int) -> bool:
-        """True for the REFUSED_* codes (1 to 8): the command was not accepted; False for OK,
-        HALTED_BY_WATCHDOG, FAULT and any code this enum does not have."""
+        """True for the REFUSED_* codes (1 to 8, 11): the command was not accepted; False for
+        OK, HALTED_BY_WATCHDOG, FAULT and any code this enum does not have."""
         return cls.label_of(code).startswith("REFUSED_")
 
 

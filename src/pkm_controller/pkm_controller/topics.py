@@ -82,11 +82,16 @@ MACHINE_TOPICS: tuple[TopicSpec, ...] = (
 )
 """Every topic of the machine; the recorder records all of them."""
 
-# Services.
-CONTROLLER_ENABLE = ("/pkm_controller/enable", "pkm_interfaces/srv/SetEnabled")
-CONTROLLER_HALT = ("/pkm_controller/halt", "pkm_interfaces/srv/Halt")
-CONTROLLER_RESET_FAULTS = ("/pkm_controller/reset_faults", "pkm_interfaces/srv/ResetFaults")
-PLANT_RESET_FAULTS = ("/pkm_plant/reset_faults", "pkm_interfaces/srv/ResetFaults")
+# Services: the standard types (std_srvs), as ros2_control and most drivers use, so that
+# `ros2 service call` works with no custom type. A halt latches until resume (or reset_faults).
+CONTROLLER_ENABLE = ("/pkm_controller/enable", "std_srvs/srv/SetBool")
+CONTROLLER_HALT = ("/pkm_controller/halt", "std_srvs/srv/Trigger")
+CONTROLLER_INTERRUPT = ("/pkm_controller/interrupt", "std_srvs/srv/Trigger")
+"""A halt whose reason is "interrupted by the client (Ctrl-C)": `./pkm move` and `./pkm run` call
+it on SIGINT or SIGTERM (Trigger carries no reason, hence a service of its own)."""
+CONTROLLER_RESUME = ("/pkm_controller/resume", "std_srvs/srv/Trigger")
+CONTROLLER_RESET_FAULTS = ("/pkm_controller/reset_faults", "std_srvs/srv/Trigger")
+PLANT_RESET_FAULTS = ("/pkm_plant/reset_faults", "std_srvs/srv/Trigger")
 
 # Node names.
 CONTROLLER_NODE = "pkm_controller"

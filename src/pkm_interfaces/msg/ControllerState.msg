@@ -21,6 +21,7 @@ uint8 STATUS_REFUSED_SINGULARITY = 7
 uint8 STATUS_REFUSED_DISABLED = 8
 uint8 STATUS_HALTED_BY_WATCHDOG = 9
 uint8 STATUS_FAULT = 10
+uint8 STATUS_REFUSED_HALTED = 11  # a latched halt: commands refused until resume; reason says why
 
 std_msgs/Header header
 

@@ -31,6 +31,7 @@ _ERROR_EXIT_CODES: list[tuple[type[BaseException], int]] = [
     (errors.BagError, EXIT_BAG),
     (errors.RosEnvironmentError, EXIT_ROS),
     (errors.CommandTimeout, EXIT_TIMEOUT),
+    (errors.Interrupted, EXIT_INTERRUPTED),
     (errors.PkmError, EXIT_NOT_OK),
 ]
 
@@ -83,6 +84,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(verb.main(args))
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except errors.Interrupted as error:
+        print(f"pkm {verb.name}: {error}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except errors.PkmError as error:
         print(f"pkm {verb.name}: error: {error}", file=sys.stderr)

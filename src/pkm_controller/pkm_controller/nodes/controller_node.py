@@ -8,8 +8,9 @@ steps the core, and publishes one trajectory_msgs/JointTrajectory point (positio
 m/s) plus a pkm_interfaces/ControllerState, both as CDR bytes. A refused command leaves the
 machine holding; its status and reason go to ControllerState, /diagnostics and the log.
 
-Services (enable, halt, reset_faults) and /diagnostics run in the executor thread and reach the
-core under a lock, between two periods.
+Services (std_srvs: enable SetBool; halt, interrupt, resume, reset_faults Trigger) and
+/diagnostics run in the executor thread and reach the core under a lock, between two periods. A
+halt latches in the core until resume (or reset_faults).
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from pkm_interfaces.msg import ControllerState, SingularityMargins, ToolSetpoint, ToolTrajectory
-from pkm_interfaces.srv import Halt, ResetFaults, SetEnabled
 from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pkm_controller import controller_core, conversions, diagnostics, machine, parameters, topics, trajectory
@@ -88,9 +89,11 @@ class ControllerNode(PkmNode):
                                                     never_called, latest, raw=True, callback_group=loop)
         self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
                                  conversions.qos_profile(topics.DIAGNOSTICS.qos))
-        self.create_service(SetEnabled, topics.CONTROLLER_ENABLE[0], self._on_enable)
-        self.create_service(Halt, topics.CONTROLLER_HALT[0], self._on_halt)
-        self.create_service(ResetFaults, topics.CONTROLLER_RESET_FAULTS[0], self._on_reset)
+        self.create_service(SetBool, topics.CONTROLLER_ENABLE[0], self._on_enable)
+        self.create_service(Trigger, topics.CONTROLLER_HALT[0], self._on_halt)
+        self.create_service(Trigger, topics.CONTROLLER_INTERRUPT[0], self._on_interrupt)
+        self.create_service(Trigger, topics.CONTROLLER_RESUME[0], self._on_resume)
+        self.create_service(Trigger, topics.CONTROLLER_RESET_FAULTS[0], self._on_reset)
         self.updater = diagnostics.Updater(self, hardware_id=f"pkm/{self.geometry.name}")
         self.updater.add("control loop", self._diag_loop)
         self.updater.add("command", self._diag_command)
@@ -158,14 +161,26 @@ class ControllerNode(PkmNode):
 
     def _on_enable(self, request: Any, response: Any) -> Any:
         with self.lock:
-            response.message = self.core.set_enabled(bool(request.enable))
+            response.message = self.core.set_enabled(bool(request.data))
         response.success = True
         return response
 
     def _on_halt(self, request: Any, response: Any) -> Any:
+        return self._halt(response, controller_core.HALT_BY_SERVICE)
+
+    def _on_interrupt(self, request: Any, response: Any) -> Any:
+        return self._halt(response, controller_core.HALT_BY_CLIENT_INTERRUPT)
+
+    def _halt(self, response: Any, reason: str) -> Any:
         with self.lock:
-            response.message = self.core.halt()
+            response.message = self.core.halt(reason)
         response.success = True
+        self.updater.force_update()
+        return response
+
+    def _on_resume(self, request: Any, response: Any) -> Any:
+        with self.lock:
+            response.success, response.message = self.core.resume()
         return response
 
     def _on_reset(self, request: Any, response: Any) -> Any:
@@ -179,6 +194,9 @@ class ControllerNode(PkmNode):
         mode, code, reason = core.status_and_mode()
         if core.fault_reason:
             status.merge_summary(diagnostics.ERROR, core.fault_reason)
+        elif core.latch.latched:
+            status.merge_summary(diagnostics.WARN, f"halted (latched): {core.latch.reason}"
+                                 f"{_hint(core.latch.reason)}; ./pkm resume to go on")
         elif core.halt_reason:
             status.merge_summary(diagnostics.WARN, f"halted: {core.halt_reason}{_hint(core.halt_reason)}")
         age = core.feedback_age_s(self.last_now_ns) if self.last_now_ns else math.inf

@@ -24,8 +24,8 @@ import threading
 from typing import Any
 
 from geometry_msgs.msg import PoseStamped
-from pkm_interfaces.srv import ResetFaults
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pkm_controller import (
@@ -101,7 +101,7 @@ class PlantNode(PkmNode):
         # Every command is replayed in time order: the deep stream queue, taken by the loop.
         self.command_sub = self.create_subscription(JointTrajectory, topics.JOINT_COMMANDS.name, never_called,
                                                     stream, raw=True, callback_group=TakenByLoop())
-        self.create_service(ResetFaults, topics.PLANT_RESET_FAULTS[0], self._on_reset)
+        self.create_service(Trigger, topics.PLANT_RESET_FAULTS[0], self._on_reset)
         self.updater = diagnostics.Updater(self, hardware_id=f"pkm/{self.geometry.name}/axes")
         self.updater.add("axes", self._diag_axes)
         self.updater.add("servo loop", self._diag_loop)

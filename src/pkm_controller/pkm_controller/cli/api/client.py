@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import sys
+from collections.abc import Iterator
+from types import FrameType
 from typing import TYPE_CHECKING, Any
 
-from pkm_controller import errors
+from pkm_controller import errors, topics
+from pkm_controller.cli.api.exit_codes import EXIT_HALTED, EXIT_NOT_OK, EXIT_OK
 from pkm_controller.safety import CommandStatus
 
 if TYPE_CHECKING:
@@ -34,19 +40,74 @@ def wait_for_machine(client: MachineClient, timeout_s: float) -> None:
 
 def print_move_result(result: MoveResult, what: str) -> int:
     """Print the outcome of one command (`what` names it) and return the exit code: 0 on arrival
-    (with the pose in m, m, rad, the time in s, the largest joint error in m), 1 on a refusal, a
-    halt or a fault (with the status and the controller's reason); a timeout raises CommandTimeout."""
+    (with the pose in m, m, rad, the time in s, the largest joint error in m), otherwise the
+    status and the controller's reason with the code of `result_exit_code`; a timeout raises
+    CommandTimeout."""
     state = result.state
     if result.outcome == "arrived":
         pose = ", ".join(f"{v:.6f}" for v in state.feedback_tool)
         err = max(abs(float(v)) for v in state.error_positions)
         print(f"{what}: arrived at ({pose}) (m, m, rad) in {result.elapsed_s:.2f} s; "
               f"max joint error {err:.2e} m")
-        return 0
+        return EXIT_OK
     if result.outcome == "timeout":
         raise errors.CommandTimeout(f"{what}: no arrival within the timeout ({result.reason})")
     print(f"{what}: {result.outcome}: {CommandStatus.label_of(result.status)}: {result.reason}")
-    return 1
+    return result_exit_code(result)
+
+
+def result_exit_code(result: MoveResult) -> int:
+    """0 on arrival; EXIT_HALTED when the machine stopped the command (a fault, or a halt:
+    latched, or the watchdog's near the band); 1 on any other outcome (a refusal)."""
+    if result.outcome == "arrived":
+        return EXIT_OK
+    return EXIT_HALTED if result.outcome in ("halted", "fault") else EXIT_NOT_OK
+
+
+class _Signalled(BaseException):
+    """Raised by the signal handler of `halt_on_interrupt` (a BaseException, as KeyboardInterrupt
+    is, so that no `except Exception` on the way swallows it)."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+        self.name = name
+
+
+INTERRUPT_HALT_TIMEOUT_S = 3.0
+"""How long (s) an interrupted client waits for the controller to confirm its halt."""
+
+
+@contextlib.contextmanager
+def halt_on_interrupt(client: MachineClient, what: str) -> Iterator[None]:
+    """SIGINT (Ctrl-C) or SIGTERM while the block runs: if this client has sent a command, halt
+    the machine through the controller's interrupt service (reason "interrupted by the client
+    (Ctrl-C)", latched until `./pkm resume`), then raise errors.Interrupted (EXIT_INTERRUPTED).
+    Further signals are ignored while the halt is requested, so that a second Ctrl-C cannot
+    stop the halt itself; the call is bounded by INTERRUPT_HALT_TIMEOUT_S."""
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        raise _Signalled(signal.Signals(signum).name)
+
+    client.prepare_service(topics.CONTROLLER_INTERRUPT[0])  # discovered now, not at Ctrl-C
+    signals = (signal.SIGINT, signal.SIGTERM)
+    previous = {sig: signal.signal(sig, on_signal) for sig in signals}
+    try:
+        yield
+    except (_Signalled, KeyboardInterrupt) as interrupt:
+        for sig in signals:
+            signal.signal(sig, signal.SIG_IGN)
+        name = interrupt.name if isinstance(interrupt, _Signalled) else "SIGINT"
+        if not client.commands_sent:
+            raise errors.Interrupted(f"{what}: interrupted ({name}) before any command was sent") from None
+        print(f"{what}: interrupted ({name}): halting the machine", file=sys.stderr, flush=True)
+        response = client.interrupt(INTERRUPT_HALT_TIMEOUT_S)
+        if response is None:
+            raise errors.Interrupted(
+                f"{what}: interrupted ({name}); the controller did not confirm the halt within "
+                f"{INTERRUPT_HALT_TIMEOUT_S:g} s: run ./pkm halt") from None
+        raise errors.Interrupted(f"{what}: interrupted ({name}): {response.message}") from None
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def print_service_result(what: str, response: Any) -> int:

@@ -10,4 +10,8 @@ EXIT_INPUT = 4
 EXIT_BAG = 5
 EXIT_ROS = 6
 EXIT_TIMEOUT = 7
+EXIT_HALTED = 8
+"""The machine stopped the command: a latched halt (`./pkm halt`, an interrupted client, a stale
+input; `./pkm resume` goes on) or a fault (`./pkm reset`), during the command or before it."""
 EXIT_INTERRUPTED = 130
+"""SIGINT (Ctrl-C) or SIGTERM; `move` and `run` first halt the motion they started."""

@@ -4,12 +4,15 @@ a dry run estimates with.
 A move under G61 is one ToolSetpoint that must arrive before the next; a run of moves under G64,
 or an arc's segments, goes as one ToolTrajectory (its corners blended by the controller) of at
 most MAX_TRAJECTORY_POINTS; a dwell waits; a pause (M0/M1) asks the user or says why not.
+The controller state is watched throughout (also during dwells): a latched halt, a fault or a
+refusal ends the run at once, naming the program line of the current or refused waypoint.
 Poses are (x m, y m, beta rad), feeds m/s, times s.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 import re
 import sys
 import time
@@ -23,7 +26,7 @@ from pkm_controller.safety import CommandStatus, WatchdogConfig
 from pkm_controller.trajectory import LimiterConfig
 
 if TYPE_CHECKING:
-    from pkm_controller.machine_client import MachineClient
+    from pkm_controller.machine_client import MachineClient, MoveResult
 
 MAX_TRAJECTORY_POINTS = 500
 """Most waypoints streamed as one ToolTrajectory: the controller checks every waypoint of a
@@ -33,6 +36,9 @@ of this many (an exact stop between pieces)."""
 RAPID_FEED = 1e3
 """Feed (m/s) sent for a rapid (G0): more than any feed, so that the controller clamps it to its
 maximum."""
+
+_WATCH_PERIOD_S = 0.02
+"""How often (s) a dwell looks at the controller state for a halt or a fault."""
 
 _REFUSED_WAYPOINT = re.compile(r"waypoint (\d+): ")
 """How the controller's reason names the refused waypoint of a trajectory (controller_core's
@@ -73,6 +79,43 @@ def _run_label(run: list[ProgramStep]) -> str:
     return f"lines {first.line}-{last.line} (blended, {moves} moves{segments})"
 
 
+def step_at(run: Sequence[ProgramStep], start: tuple[float, float, float],
+            pose: tuple[float, float, float]) -> ProgramStep:
+    """The step of a run whose segment (from the previous point, the first from start) passes
+    nearest to pose (x m, y m, beta rad): the waypoint the machine was going to when it stopped.
+    Distances in (x, y, beta) with beta in rad as metres, as the limiter's path metric nearly."""
+    best, best_distance = run[0], math.inf
+    previous = start
+    for step in run:
+        target = (step.x, step.y, step.beta)
+        distance = _distance_to_segment(pose, previous, target)
+        if distance < best_distance:
+            best, best_distance = step, distance
+        previous = target
+    return best
+
+
+def _distance_to_segment(p: tuple[float, float, float], a: tuple[float, float, float],
+                         b: tuple[float, float, float]) -> float:
+    ab = [bi - ai for ai, bi in zip(a, b, strict=True)]
+    ap = [pi - ai for ai, pi in zip(a, p, strict=True)]
+    length2 = sum(v * v for v in ab)
+    along = sum(u * v for u, v in zip(ab, ap, strict=True))
+    f = 0.0 if length2 == 0.0 else min(1.0, max(0.0, along / length2))
+    return math.dist(p, [ai + f * v for ai, v in zip(a, ab, strict=True)])
+
+
+def _where(step: ProgramStep) -> str:
+    return f"line {step.line} ({step.text.strip()})"
+
+
+def _stopped_verdict(where: str, result: MoveResult) -> tuple[int, str]:
+    from pkm_controller.cli.api.client import result_exit_code
+
+    return (result_exit_code(result),
+            f"{where}: {result.outcome}: {CommandStatus.label_of(result.status)}: {result.reason}")
+
+
 def _say_not_pausing(step: ProgramStep) -> None:
     print(f"line {step.line} ({step.text.strip()}): program pause: not waiting", flush=True)
 
@@ -83,7 +126,9 @@ def run_program(client: MachineClient, steps: list[ProgramStep], timeout_s: floa
     the user, or says why not); a move under G61 is one setpoint that must arrive before the
     next; a run of moves under G64, or an arc's segments, goes as one ToolTrajectory (its corners
     blended by the controller) that must arrive. The timeout (s) does not count the time paused.
-    Returns (exit code, verdict)."""
+    Returns (exit code, verdict): a halt or a fault of the machine (also during a dwell or
+    before the first move) or a refusal ends the run at once, naming the program line
+    (cli/api/client.result_exit_code gives the code)."""
     t0 = time.monotonic()
     paused_s = 0.0
     runs = blended_runs(steps)
@@ -92,10 +137,18 @@ def run_program(client: MachineClient, steps: list[ProgramStep], timeout_s: floa
         first, last = run[0], run[-1]
         done += len(run)
         label = _run_label(run)
+        stopped = client.stopped()
+        if stopped is not None:  # halted or faulted before this run: nothing is sent
+            return _stopped_verdict(f"{_where(first)}: not started", stopped)
         if first.kind == "dwell":
             if verbose:
                 print(f"[{done}/{len(steps)}] {label}: dwell {first.dwell_s:g} s", flush=True)
-            time.sleep(first.dwell_s)
+            end = time.monotonic() + first.dwell_s
+            while (left := end - time.monotonic()) > 0.0:
+                time.sleep(min(_WATCH_PERIOD_S, left))
+                stopped = client.stopped()
+                if stopped is not None:
+                    return _stopped_verdict(_where(first), stopped)
             continue
         if first.kind == "pause":
             t_pause = time.monotonic()
@@ -106,6 +159,7 @@ def run_program(client: MachineClient, steps: list[ProgramStep], timeout_s: floa
         if remaining <= 0:
             raise errors.CommandTimeout(f"program timeout of {timeout_s:g} s reached at {label}")
         feeds = [RAPID_FEED if step.kind == "rapid" else step.feed for step in run]
+        from_pose = start_pose(client) if client.get("state") is not None else (first.x, first.y, first.beta)
         if len(run) == 1:
             stamp = client.send_setpoint(first.x, first.y, first.beta, feed=feeds[0])
         else:
@@ -117,10 +171,13 @@ def run_program(client: MachineClient, steps: list[ProgramStep], timeout_s: floa
         if not result.ok:
             where = label
             match = _REFUSED_WAYPOINT.match(result.reason)
-            if match and len(run) > 1:  # name the program line of the refused waypoint
-                bad = run[int(match.group(1))]
-                where = f"line {bad.line} ({bad.text.strip()})"
-            return 1, f"{where}: {result.outcome}: {CommandStatus.label_of(result.status)}: {result.reason}"
+            if match and len(run) > 1 and int(match.group(1)) < len(run):  # the refused waypoint
+                where = _where(run[int(match.group(1))])
+            elif len(run) > 1 and result.state is not None:  # stopped on the way: where it was going
+                reference = result.state.reference_tool
+                where = _where(step_at(run, from_pose, (float(reference[0]), float(reference[1]),
+                                                        float(reference[2]))))
+            return _stopped_verdict(where, result)
         if verbose:
             print(f"[{done}/{len(steps)}] {label}: arrived ({last.x:.4f}, {last.y:.4f}, {last.beta:.4f}) "
                   f"in {result.elapsed_s:.2f} s", flush=True)

@@ -1,4 +1,5 @@
-"""`./pkm halt`: the controller's halt service (a controlled deceleration, then hold)."""
+"""`./pkm halt`: the controller's halt service (a controlled deceleration, then hold; latched:
+commands are refused until `./pkm resume`)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pkm_controller.cli.verb import Verb
 
 class HaltVerb(Verb):
     name = "halt"
-    help = "stop motion with a controlled deceleration and hold"
+    help = "stop motion with a controlled deceleration and hold until ./pkm resume"
 
     def main(self, args: argparse.Namespace) -> int:
         from pkm_controller.cli.api.client import connect, print_service_result

@@ -1,4 +1,5 @@
-"""`./pkm move X Y BETA`: one tool setpoint, waited for until it arrives or is refused."""
+"""`./pkm move X Y BETA`: one tool setpoint, waited for until it arrives or is refused; Ctrl-C
+(or SIGTERM) halts the motion it started."""
 
 from __future__ import annotations
 
@@ -23,13 +24,19 @@ class MoveVerb(Verb):
         parser.add_argument("--frame", default="pkm_base", help=argparse.SUPPRESS)
 
     def main(self, args: argparse.Namespace) -> int:
-        from pkm_controller.cli.api.client import connect, print_move_result, wait_for_machine
+        from pkm_controller.cli.api.client import (
+            connect,
+            halt_on_interrupt,
+            print_move_result,
+            wait_for_machine,
+        )
 
         beta = math.radians(args.beta) if args.deg else args.beta
         client = connect("pkm_move", streams=("state",))
         try:
             wait_for_machine(client, min(10.0, args.timeout))
-            stamp = client.send_setpoint(args.x, args.y, beta, feed=args.feed, frame_id=args.frame)
-            return print_move_result(client.wait_result(stamp, args.timeout), "move")
+            with halt_on_interrupt(client, "move"):
+                stamp = client.send_setpoint(args.x, args.y, beta, feed=args.feed, frame_id=args.frame)
+                return print_move_result(client.wait_result(stamp, args.timeout), "move")
         finally:
             client.close()

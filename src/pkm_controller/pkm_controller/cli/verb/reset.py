@@ -1,4 +1,5 @@
-"""`./pkm reset`: clear the latched faults of the plant, then of the controller."""
+"""`./pkm reset`: clear the latched faults of the plant, then of the controller (and a latched
+halt with them)."""
 
 from __future__ import annotations
 

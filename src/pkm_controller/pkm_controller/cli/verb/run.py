@@ -1,5 +1,7 @@
 """`./pkm run FILE`: stream a part program (CSV or LinuxCNC G-code) to the machine, or with
-`--dry-run` parse, expand and check it without a machine and without ROS."""
+`--dry-run` parse, expand and check it without a machine and without ROS. A halt, a refusal or a
+fault ends the run at once (non-zero, with the reason and the program line); Ctrl-C (or SIGTERM)
+halts the motion it started."""
 
 from __future__ import annotations
 
@@ -48,7 +50,7 @@ class RunVerb(Verb):
 
     def main(self, args: argparse.Namespace) -> int:
         from pkm_controller import program_check
-        from pkm_controller.cli.api.client import connect, wait_for_machine
+        from pkm_controller.cli.api.client import connect, halt_on_interrupt, wait_for_machine
         from pkm_controller.cli.api.program import controller_limits, pause_for_user, run_program, start_pose
         from pkm_controller.machine import load_machine, load_work_offsets
         from pkm_controller.part_program import GcodeOptions, read_part_program
@@ -94,7 +96,8 @@ class RunVerb(Verb):
                       f"(first on line {word.first_line}, {word.count}x)")
             for note in program.notes:
                 print(f"note: {note}")
-            code, verdict = run_program(client, steps, args.timeout, pause=pause_for_user(args.no_pause))
+            with halt_on_interrupt(client, "run"):
+                code, verdict = run_program(client, steps, args.timeout, pause=pause_for_user(args.no_pause))
             print(verdict)
             return code
         finally:
