@@ -309,6 +309,7 @@ class BenchClient:
         from builtin_interfaces.msg import Time
 
         from pkm_controller import conversions
+        from pkm_controller.safety import CommandStatus
 
         with self.lock:
             rest = self.state.reference_positions
@@ -329,7 +330,7 @@ class BenchClient:
                 if state.status == 10:
                     outcome = "fault"
                     break
-                if 1 <= state.status <= 8:
+                if CommandStatus.is_refusal(state.status):  # REFUSED_HALTED (11) too
                     outcome = "refused"
                     break
                 if state.arrived:

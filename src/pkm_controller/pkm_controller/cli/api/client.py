@@ -85,10 +85,12 @@ def halt_on_interrupt(client: MachineClient, what: str) -> Iterator[None]:
     Further signals are ignored while the halt is requested, so that a second Ctrl-C cannot
     stop the halt itself; the call is bounded by INTERRUPT_HALT_TIMEOUT_S."""
     def on_signal(signum: int, frame: FrameType | None) -> None:
+        for sig in signals:  # first: a second signal (timeout(1) forwards one) must not cut the halt
+            signal.signal(sig, signal.SIG_IGN)
         raise _Signalled(signal.Signals(signum).name)
 
-    client.prepare_service(topics.CONTROLLER_INTERRUPT[0])  # discovered now, not at Ctrl-C
     signals = (signal.SIGINT, signal.SIGTERM)
+    client.prepare_service(topics.CONTROLLER_INTERRUPT[0])  # discovered now, not at Ctrl-C
     previous = {sig: signal.signal(sig, on_signal) for sig in signals}
     try:
         yield
