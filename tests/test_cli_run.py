@@ -5,8 +5,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import signal
 import subprocess
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -265,8 +268,6 @@ def test_a_refused_waypoint_is_reported_with_its_program_line(capsys: pytest.Cap
 def test_a_halt_during_a_dwell_ends_the_run_at_once_naming_the_line() -> None:
     # Issue 9: a running `./pkm run` did not notice a halt and waited for its timeout. A dwell
     # of 30 s is cut short by a halt seen on the 3rd look (every 20 ms).
-    import time
-
     steps = parse_gcode("G21 G90 F600\nG1 X10\nG4 P30\nG1 X20\n")
     client = _FakeClient(stop_after=3)
     t0 = time.monotonic()
@@ -304,3 +305,45 @@ def test_a_stop_on_a_blended_run_names_the_waypoint_it_was_going_to() -> None:
     code, verdict = run_program(_HaltingClient(), steps, 60.0, verbose=False)
     assert code == EXIT_HALTED
     assert verdict.startswith("line 3 (G1 X20 Y10): halted: REFUSED_HALTED: halted: interrupted")
+
+
+@dataclass
+class _InterruptibleClient:
+    """Stands in for MachineClient in halt_on_interrupt: counts the interrupt calls."""
+
+    commands_sent: int = 0
+    interrupts: int = 0
+    prepared: list[str] = field(default_factory=list)
+
+    def prepare_service(self, service: str) -> None:
+        self.prepared.append(service)
+
+    def interrupt(self, timeout_s: float = 5.0) -> Any:
+        self.interrupts += 1
+
+        @dataclass
+        class _Response:
+            success: bool = True
+            message: str = "halted: interrupted by the client (Ctrl-C): decelerating to rest"
+        return _Response()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_halts_once_a_command_was_sent_and_exits_interrupted(sig: int) -> None:
+    from pkm_controller import errors
+    from pkm_controller.cli.api.client import halt_on_interrupt
+
+    client = _InterruptibleClient(commands_sent=1)
+    before = signal.getsignal(sig)
+    with pytest.raises(errors.Interrupted, match=rf"interrupted \({signal.Signals(sig).name}\): halted"), \
+            halt_on_interrupt(client, "move"):  # type: ignore[arg-type]
+        os.kill(os.getpid(), sig)
+        time.sleep(5.0)  # the handler raises at once
+    assert client.interrupts == 1 and client.prepared == ["/pkm_controller/interrupt"]
+    assert signal.getsignal(sig) == before  # the handlers are restored
+    idle = _InterruptibleClient(commands_sent=0)
+    with pytest.raises(errors.Interrupted, match="before any command was sent"), \
+            halt_on_interrupt(idle, "run"):  # type: ignore[arg-type]
+        os.kill(os.getpid(), sig)
+        time.sleep(5.0)
+    assert idle.interrupts == 0

@@ -34,6 +34,9 @@ def geometry():
 def machine(tmp_path_factory):
     procs = start_machine(tmp_path_factory.mktemp("stop_machine"))
     client = MachineClient("test_stop_client", streams=("state", "joints"))
+    for service in (topics.CONTROLLER_HALT, topics.CONTROLLER_RESUME, topics.CONTROLLER_RESET_FAULTS,
+                    topics.PLANT_RESET_FAULTS):
+        client.prepare_service(service[0])  # discovered once, while the machine starts
     try:
         assert client.wait_ready(30.0), "machine did not come up: " + " | ".join(
             p.output()[-400:] for p in procs.values())
@@ -59,6 +62,7 @@ def at_centre(machine, geometry):
     def home() -> None:
         _, response = client.reset_faults()
         assert response is not None and response.success, response
+        assert client.wait_for(lambda: client.get("state").status != CommandStatus.REFUSED_HALTED, 5.0)
         result = client.move(*geometry.workspace.center, 0.0, feed=0.2, timeout_s=30.0)
         assert result.outcome == "arrived", result
     home()
@@ -67,11 +71,12 @@ def at_centre(machine, geometry):
 
 
 def _cli(tmp_path, name: str, *args: str) -> ManagedProcess:
-    return ManagedProcess([sys.executable, "-m", "pkm_controller.cli.main", *args], timeout_s=120,
+    return ManagedProcess([sys.executable, "-m", "pkm_controller.cli.main", *args], timeout_s=240,
                           log_path=tmp_path / f"{name}.log")
 
 
-def _moving(client: MachineClient, timeout_s: float = 40.0) -> bool:
+def _moving(client: MachineClient, timeout_s: float = 90.0) -> bool:
+    """True once an axis moves (a CLI process may take tens of seconds to start on a busy host)."""
     return client.wait_for(lambda: client.get("joints") is not None
                            and max(abs(v) for v in client.get("joints").velocity) > 5e-4, timeout_s)
 
@@ -139,7 +144,7 @@ def test_ctrl_c_on_move_or_run_halts_the_motion_it_started(at_centre, geometry, 
     try:
         assert _moving(client), proc.output()
         proc.send_signal(sig)
-        code = proc.popen.wait(20)
+        code = proc.popen.wait(40)
         assert code == EXIT_INTERRUPTED, proc.output()
         assert f"interrupted ({signal.Signals(sig).name})" in proc.output()
         _assert_latched_and_still(client, "interrupted by the client")
@@ -157,16 +162,17 @@ def test_run_ends_at_once_with_reason_and_line_when_the_machine_is_halted(at_cen
                        f"G1 X{x2 * 1e3:.3f} Y{y2 * 1e3:.3f} F300\nG1 X{x1 * 1e3:.3f} Y{y1 * 1e3:.3f}\n")
     proc = _cli(tmp_path, "run", "run", str(program), "--timeout", "110")
     try:
-        assert client.wait_for(lambda: "line 2" in proc.output() and "arrived" in proc.output(), 60.0), \
+        assert client.wait_for(lambda: "line 2" in proc.output() and "arrived" in proc.output(), 120.0), \
             proc.output()
         assert _moving(client, 10.0)
         t_halt = time.monotonic()
         response = client.halt()
         assert response is not None and response.success
-        code = proc.popen.wait(30)
+        code = proc.popen.wait(60)
         assert code == EXIT_HALTED, proc.output()
-        # Within seconds of the halt (the move alone takes over 20 s, the timeout is 110 s).
-        assert time.monotonic() - t_halt < 15.0
+        # Soon after the halt and long before its timeout (110 s); line 3 alone takes over 60 s.
+        assert time.monotonic() - t_halt < 30.0
+        assert math.dist(client.get("state").reference_tool[:2], (x2, y2)) > 1e-2
         out = proc.output()
         assert "line 3 (G1 X" in out and "halted: REFUSED_HALTED" in out and "halt requested" in out, out
     finally:

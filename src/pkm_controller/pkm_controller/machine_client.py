@@ -313,7 +313,10 @@ class MachineClient:
                 self._service_clients[service] = self.node.create_client(Trigger, service)
 
     def _trigger(self, service: str, timeout_s: float = 5.0) -> Any:
+        """Call a Trigger service; its client is kept, so that a second call (a halt after a
+        reset, on a loaded host) does not wait for discovery again."""
         from std_srvs.srv import Trigger
+        self.prepare_service(service)
         return self.call(service, Trigger, Trigger.Request(), timeout_s)
 
 

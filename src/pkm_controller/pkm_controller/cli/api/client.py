@@ -73,7 +73,7 @@ class _Signalled(BaseException):
         self.name = name
 
 
-INTERRUPT_HALT_TIMEOUT_S = 3.0
+INTERRUPT_HALT_TIMEOUT_S = 5.0
 """How long (s) an interrupted client waits for the controller to confirm its halt."""
 
 
