@@ -60,7 +60,11 @@ def at_centre(machine, geometry):
     _, client = machine
 
     def home() -> None:
-        _, response = client.reset_faults()
+        response = None
+        for _ in range(3):  # a service call may go unanswered for seconds on a starved host
+            _, response = client.reset_faults()
+            if response is not None:
+                break
         assert response is not None and response.success, response
         assert client.wait_for(lambda: client.get("state").status != CommandStatus.REFUSED_HALTED, 5.0)
         result = client.move(*geometry.workspace.center, 0.0, feed=0.2, timeout_s=30.0)
