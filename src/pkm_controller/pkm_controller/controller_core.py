@@ -43,7 +43,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from pkm_controller import errors
-from pkm_controller.kinematics import JOINT_NAMES, Geometry, Status, Vec3, direct_kinematics, margins
+from pkm_controller.kinematics import (
+    JOINT_NAMES,
+    Geometry,
+    SafetyLimits,
+    Status,
+    Vec3,
+    direct_kinematics,
+    margins,
+)
 from pkm_controller.safety import (
     CommandStatus,
     HysteresisMonitor,
@@ -150,12 +158,13 @@ class ControllerConfig:
     """
 
     period_s: float = 0.002
-    command_timeout_s: float = 0.5
-    require_watchdog: bool = True
-    watchdog_timeout_s: float = 0.5
-    following_error_limit: float = 0.05
+    # The protective limits' defaults are the machine file's (kinematics.SafetyLimits).
+    command_timeout_s: float = SafetyLimits.command_timeout_s
+    require_watchdog: bool = SafetyLimits.require_watchdog
+    watchdog_timeout_s: float = SafetyLimits.watchdog_timeout_s
+    following_error_limit: float = SafetyLimits.following_error_limit
     arrival_feedback_tolerance: float = 5e-5
-    feedback_timeout_s: float = 0.2
+    feedback_timeout_s: float = SafetyLimits.feedback_timeout_s
     start_enabled: bool = True
     max_catch_up_s: float = 0.01
     history_s: float = 2.0
@@ -283,6 +292,7 @@ class ControllerCore:
         self._now_ns = 0  # the last period's time, for requests between periods
         self._pending_events: list[Event] = []  # events of requests, logged with the next period
         self.refusals = 0
+        self.commands_received = 0  # setpoints and trajectories handed to update (none is lost)
         self.watchdog_scale = 1.0
         self.feedback_joints: Vec3 | None = None
         self.feedback_pose: Vec3 | None = None
@@ -369,6 +379,7 @@ class ControllerCore:
         self._events, self._pending_events = self._pending_events, []
         self._now_ns = now_ns
         self._read_inputs(now_ns, inputs)
+        self.commands_received += len(inputs.commands)
         if self.limiter is None and not self._start(now_ns):
             for command in inputs.commands:
                 self._events.append(Event("warning", f"{command.kind.value} ignored: no joint feedback yet"))
