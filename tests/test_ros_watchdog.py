@@ -120,8 +120,11 @@ def test_halted_machine_may_move_away_again(band_machine):
 def test_silent_watchdog_halts_the_controller(band_machine):
     procs, client, _ = band_machine
     procs["watchdog"].send_signal(signal.SIGKILL)
+    # At rest nothing is latched: the state shows the watchdog's silence while it lasts.
     assert client.wait_for(lambda: client.get("state").status == CommandStatus.HALTED_BY_WATCHDOG
-                           and "watchdog silent" in client.get("state").reason, 5.0)
+                           and "watchdog silent" in client.get("state").reason, 5.0), client.get("state")
     ws = load_machine(None).workspace
     result = client.move(ws.center[0] + 0.05 * ws.side, ws.center[1], 0.0, timeout_s=10.0)
+    # A command meanwhile is refused with the reason (REFUSED_HALTED, issue 9).
     assert result.outcome == "halted" and "watchdog silent" in result.reason, result
+    assert result.status == CommandStatus.REFUSED_HALTED, result
