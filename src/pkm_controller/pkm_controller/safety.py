@@ -84,14 +84,15 @@ class CommandStatus(MessageEnum):
     REFUSED_DISABLED = 8
     HALTED_BY_WATCHDOG = 9
     FAULT = 10
+    REFUSED_HALTED = 11
     REFUSED_EMPTY = 12
     REFUSED_TIMING = 13
     REFUSED_TOO_LARGE = 14
 
     @classmethod
     def is_refusal(cls, code: int) -> bool:
-        """True for the REFUSED_* codes (1 to 8, 12 to 14): the command was not accepted; False for OK,
-        HALTED_BY_WATCHDOG, FAULT and any code this enum does not have."""
+        """True for the REFUSED_* codes (1 to 8, 11 to 14): the command was not accepted; False
+        for OK, HALTED_BY_WATCHDOG, FAULT and any code this enum does not have."""
         return cls.label_of(code).startswith("REFUSED_")
 
 

@@ -21,6 +21,7 @@ uint8 STATUS_REFUSED_SINGULARITY = 7
 uint8 STATUS_REFUSED_DISABLED = 8
 uint8 STATUS_HALTED_BY_WATCHDOG = 9
 uint8 STATUS_FAULT = 10
+uint8 STATUS_REFUSED_HALTED = 11  # a latched halt: commands refused until resume; reason says why
 # A trajectory with no waypoints.
 uint8 STATUS_REFUSED_EMPTY = 12
 # Waypoint times not strictly increasing, or negative.

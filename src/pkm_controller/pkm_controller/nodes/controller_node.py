@@ -9,8 +9,9 @@ steps the core, and publishes one trajectory_msgs/JointTrajectory point (positio
 m/s) plus a pkm_interfaces/ControllerState, both as CDR bytes. A refused command leaves the
 machine holding; its status and reason go to ControllerState, /diagnostics and the log.
 
-Services (enable, halt, reset_faults) and /diagnostics run in the executor thread and reach the
-core under a lock, between two periods.
+Services (std_srvs: enable SetBool; halt, interrupt, resume, reset_faults Trigger) run in the
+executor thread and reach the core under a lock, between two periods. A halt latches in the core
+until resume (or reset_faults).
 
 A plant fault reaches the core through the plant's typed state (/pkm_plant/state, PlantState.msg
 STATE_FAULT), taken only from the plant's own publisher (plant_core.PublisherGate, fed from the
@@ -25,8 +26,8 @@ import threading
 from typing import Any
 
 from pkm_interfaces.msg import ControllerState, PlantState, SingularityMargins, ToolSetpoint, ToolTrajectory
-from pkm_interfaces.srv import Halt, ResetFaults, SetEnabled
 from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pkm_controller import (
@@ -115,9 +116,11 @@ class ControllerNode(PkmNode):
         self.plant_gate = plant_core.PublisherGate(f"{self.get_namespace().rstrip('/')}/{topics.PLANT_NODE}")
         self._check_publishers()
         self.create_timer(_GRAPH_CHECK_PERIOD_S, self._check_publishers)
-        self.create_service(SetEnabled, topics.CONTROLLER_ENABLE[0], self._on_enable)
-        self.create_service(Halt, topics.CONTROLLER_HALT[0], self._on_halt)
-        self.create_service(ResetFaults, topics.CONTROLLER_RESET_FAULTS[0], self._on_reset)
+        self.create_service(SetBool, topics.CONTROLLER_ENABLE[0], self._on_enable)
+        self.create_service(Trigger, topics.CONTROLLER_HALT[0], self._on_halt)
+        self.create_service(Trigger, topics.CONTROLLER_INTERRUPT[0], self._on_interrupt)
+        self.create_service(Trigger, topics.CONTROLLER_RESUME[0], self._on_resume)
+        self.create_service(Trigger, topics.CONTROLLER_RESET_FAULTS[0], self._on_reset)
         self.updater = diagnostics.Updater(self, hardware_id=f"pkm/{self.geometry.name}")
         self.updater.add("control loop", self._diag_loop)
         self.updater.add("command", self._diag_command)
@@ -195,14 +198,26 @@ class ControllerNode(PkmNode):
 
     def _on_enable(self, request: Any, response: Any) -> Any:
         with self.lock:
-            response.message = self.core.set_enabled(bool(request.enable))
+            response.message = self.core.set_enabled(bool(request.data))
         response.success = True
         return response
 
     def _on_halt(self, request: Any, response: Any) -> Any:
+        return self._halt(response, controller_core.HALT_BY_SERVICE)
+
+    def _on_interrupt(self, request: Any, response: Any) -> Any:
+        return self._halt(response, controller_core.HALT_BY_CLIENT_INTERRUPT)
+
+    def _halt(self, response: Any, reason: str) -> Any:
         with self.lock:
-            response.message = self.core.halt()
+            response.message = self.core.halt(reason)
         response.success = True
+        self.updater.force_update()
+        return response
+
+    def _on_resume(self, request: Any, response: Any) -> Any:
+        with self.lock:
+            response.success, response.message = self.core.resume()
         return response
 
     def _on_reset(self, request: Any, response: Any) -> Any:
@@ -216,6 +231,9 @@ class ControllerNode(PkmNode):
         mode, code, reason = core.status_and_mode()
         if core.fault_reason:
             status.merge_summary(diagnostics.ERROR, core.fault_reason)
+        elif core.latch.latched:
+            status.merge_summary(diagnostics.WARN, f"halted (latched): {core.latch.reason}"
+                                 f"{_hint(core.latch.reason)}; ./pkm resume to go on")
         elif core.halt_reason:
             status.merge_summary(diagnostics.WARN, f"halted: {core.halt_reason}{_hint(core.halt_reason)}")
         age = core.feedback_age_s(self.last_now_ns) if self.last_now_ns else math.inf

@@ -36,8 +36,8 @@ from typing import Any
 
 from geometry_msgs.msg import PoseStamped
 from pkm_interfaces.msg import ControllerState, PlantState
-from pkm_interfaces.srv import ResetFaults
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pkm_controller import (
@@ -140,7 +140,7 @@ class PlantNode(PkmNode):
         self.periods = 0
         self.published_key: tuple[Any, ...] | None = None
         self.create_timer(GRAPH_CHECK_PERIOD_S, self._check_publishers)
-        self.create_service(ResetFaults, topics.PLANT_RESET_FAULTS[0], self._on_reset)
+        self.create_service(Trigger, topics.PLANT_RESET_FAULTS[0], self._on_reset)
         self.updater = diagnostics.Updater(self, hardware_id=f"pkm/{self.geometry.name}/axes")
         self.updater.add("axes", self._diag_axes)
         self.updater.add("servo loop", self._diag_loop)
