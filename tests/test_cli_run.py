@@ -320,6 +320,7 @@ def test_a_stop_on_a_blended_run_names_the_waypoint_it_was_going_to() -> None:
     @dataclass
     class _StateOnTheWay:
         reference_tool: tuple[float, float, float] = (0.015, 0.005, 0.0)
+        refused_index: int = -1  # a halt refuses no waypoint
 
     @dataclass
     class _HaltingClient(_FakeClient):

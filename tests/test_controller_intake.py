@@ -171,7 +171,7 @@ def test_a_trajectory_over_the_limit_is_refused_naming_the_limit() -> None:
     assert machine.states[-1].status == CommandStatus.OK
 
 
-def test_a_new_command_replaces_one_in_intake_and_a_halt_drops_it() -> None:
+def test_a_new_command_replaces_one_in_intake_and_a_halt_refuses_it() -> None:
     machine = moving_machine(intake_points_per_period=10)
     machine.send(Command(CommandKind.TRAJECTORY, 0, BASE, CountingPoints(1000, circle_point)))
     machine.run(0.02)
@@ -182,14 +182,17 @@ def test_a_new_command_replaces_one_in_intake_and_a_halt_drops_it() -> None:
     assert state is not None and state.last_command_stamp_ns == stamp
     assert state.mode == ControllerMode.SETPOINT
     assert machine.controller.intake_progress() is None
-    machine.send(Command(CommandKind.TRAJECTORY, 0, BASE, CountingPoints(1000, circle_point)))
+    pending = stamp + 1
+    machine.send(Command(CommandKind.TRAJECTORY, pending, BASE, CountingPoints(1000, circle_point)))
     machine.run(0.02)
     machine.controller.halt()
     machine.run(1.0)
     assert machine.controller.intake_progress() is None
-    # The trajectory never started: the machine came to rest where the halt stopped it.
+    # The trajectory never started: the machine came to rest where the halt stopped it, and its
+    # sender is told (REFUSED_HALTED on its stamp).
     last = machine.states[-1]
-    assert last.last_command_stamp_ns == stamp and last.goal_tool != pytest.approx((-0.05, 0.0, 0.0))
+    assert last.last_command_stamp_ns == pending and last.status == CommandStatus.REFUSED_HALTED
+    assert "halt requested" in last.reason and last.goal_tool != pytest.approx((-0.05, 0.0, 0.0))
     assert last.reference_tool == machine.states[-100].reference_tool
 
 
