@@ -217,7 +217,20 @@ def test_status_labels_are_the_constant_names_and_every_code_has_one() -> None:
         for member in enum_type:
             assert enum_type.label_of(member.value) == member.name
     assert CommandStatus.label_of(3) == "REFUSED_STALE" and WatchdogStatus.label_of(-1) == "INVALID_INPUT"
-    assert CommandStatus.label_of(11) == "11" and WatchdogStatus.label_of(3) == "3"
+    assert CommandStatus.label_of(11) == "11" and WatchdogStatus.label_of(7) == "7"
+
+
+def test_watchdog_status_follows_jazzy_moveit_servo_numbering() -> None:
+    # Issue 10: the numbers were Humble's (JOINT_BOUND 5, DECELERATE_LEAVING 6). Jazzy's
+    # moveit_servo/utils/datatypes.hpp StatusCode: INVALID -1, NO_WARNING 0,
+    # DECELERATE_FOR_APPROACHING_SINGULARITY 1, HALT_FOR_SINGULARITY 2,
+    # DECELERATE_FOR_LEAVING_SINGULARITY 3, DECELERATE_FOR_COLLISION 4, HALT_FOR_COLLISION 5,
+    # JOINT_BOUND 6, POSE_ACHIEVED 7.
+    jazzy = {"INVALID_INPUT": -1, "OK": 0, "DECELERATE_APPROACHING": 1, "HALT": 2,
+             "DECELERATE_LEAVING": 3, "JOINT_BOUND": 6}
+    assert {name: WatchdogStatus[name].value for name in jazzy} == jazzy
+    # pkm's own code is none of Servo's (-1..7).
+    assert WatchdogStatus.STALE_INPUT.value not in range(-1, 8)
 
 
 def test_the_refusals_are_the_refused_codes_one_to_eight() -> None:

@@ -49,5 +49,9 @@ class RosEnvironmentError(PkmError):
     """The ROS environment is missing or broken (no rclpy, no pkm_interfaces build)."""
 
 
+class MachineUpError(PkmError):
+    """A machine (a node of a role about to be started) is already up on this DDS domain."""
+
+
 class CommandTimeout(PkmError):
     """A command that waited for the machine longer than its timeout."""

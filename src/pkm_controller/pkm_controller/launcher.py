@@ -16,6 +16,13 @@ node publishes diagnostics within ~1 s of construction); the recorder is up when
 stop), then the other machine nodes and the aggregator, recorder last; each child by its PID
 with SIGINT, then SIGTERM, then SIGKILL after timeouts. Children also get SIGTERM from the kernel
 if the launcher itself dies (PR_SET_PDEATHSIG).
+
+One machine per domain (issue 9): before starting anything, `refuse_if_up()` watches the graph
+(machine_probe) and refuses when a node of a selected role (controller, watchdog, plant,
+aggregator) is already up, so `--only` subsets on several hosts still make one machine.
+Supervision: after start-up each node's diagnostics are its heartbeat; `silent_nodes()` names the
+nodes not heard for silence_timeout_s (parameters.LAUNCHER), which `./pkm up` reports and then
+stops the machine, the silent processes by SIGKILL (a frozen process cannot act on SIGINT).
 """
 
 from __future__ import annotations
@@ -32,14 +39,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.utilities import try_shutdown
-
 from pkm_controller import errors, topics
-from pkm_controller.conversions import qos_profile
+from pkm_controller.machine_probe import ROLE_NODES, MachineProbe
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 CONFIG_DIR = PACKAGE_DIR.parent / "config"
@@ -69,6 +70,10 @@ class LaunchOptions:
     """Control rate of the whole machine (Hz); None = the nodes' parameter files (500 Hz)."""
     realtime_priority: int | None = None
     """SCHED_FIFO priority of the machine nodes' loop threads (0 = off); None = the nodes' default."""
+    discovery_wait_s: float | None = None
+    """How long the graph is watched for a machine already up (s); None = parameters.LAUNCHER."""
+    silence_timeout_s: float | None = None
+    """A node without diagnostics this long is silent (s); None = parameters.LAUNCHER."""
 
     def selected(self) -> list[str]:
         chosen = list(self.only) if self.only else list(NODES)
@@ -143,6 +148,34 @@ class Launcher:
         self.options = options
         self.children: list[Child] = []
         self.bag_path: str | None = None
+        self.probe: MachineProbe | None = None
+
+    # --- the graph ---------------------------------------------------------------------------
+
+    def open_probe(self) -> MachineProbe:
+        """The launcher's node on the graph (created once, closed by stop())."""
+        if self.probe is None:
+            self.probe = MachineProbe(self.options.discovery_wait_s, self.options.silence_timeout_s)
+        return self.probe
+
+    def refuse_if_up(self) -> None:
+        """MachineUpError when a node of a role this launch would start is already on the domain
+        (looked for during discovery_wait_s); nothing is started."""
+        roles = [role for role in self.options.selected() if role in ROLE_NODES]
+        found = self.open_probe().roles_up(roles)
+        if found:
+            domain = os.environ.get("ROS_DOMAIN_ID", "0")
+            raise errors.MachineUpError(
+                f"a machine is already up on ROS domain {domain}: "
+                + "; ".join(f"{role}: {evidence}" for role, evidence in sorted(found.items()))
+                + ". Stop it first, pick another ROS_DOMAIN_ID, or start only the missing roles (--only). "
+                "Nothing was started.")
+
+    def silent_nodes(self) -> dict[str, float]:
+        """{node: seconds without diagnostics} of the started nodes silent past the bound (the
+        recorder publishes no diagnostics: it is watched by its process only)."""
+        watched = [n for c in self.children for n in c.nodes if n != topics.RECORDER_NODE]
+        return self.open_probe().silent(watched)
 
     # --- start -------------------------------------------------------------------------------
 
@@ -196,47 +229,44 @@ class Launcher:
     def wait_ready(self, timeout_s: float = 20.0) -> None:
         """Block until every node is up; raise RosEnvironmentError naming the ones that are not."""
         waiting = {n for c in self.children for n in c.nodes if n != topics.RECORDER_NODE}
-        seen: set[str] = set()
-        context = Context()
-        rclpy.init(context=context)
-        try:
-            probe = rclpy.create_node("pkm_launcher_probe", context=context)
-
-            def on_diagnostics(msg: DiagnosticArray) -> None:
-                seen.update(s.name.split(":")[0] for s in msg.status)
-
-            probe.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, on_diagnostics,
-                                      qos_profile(topics.DIAGNOSTICS.qos))
-            executor = SingleThreadedExecutor(context=context)
-            executor.add_node(probe)
-            deadline = time.monotonic() + timeout_s
-            recorder = any(topics.RECORDER_NODE in c.nodes for c in self.children)
-            while time.monotonic() < deadline:
-                for child in self.children:
-                    if not child.running():
-                        tail = "\n".join(child.lines[-15:])
-                        raise errors.RosEnvironmentError(
-                            f"{child.name} (pid {child.pid}) exited with code {child.popen.returncode} "
-                            f"during start-up:\n{tail}")
-                if waiting <= seen and (not recorder or self.bag_path is not None):
-                    return
-                executor.spin_once(timeout_sec=0.1)
-            missing = sorted(waiting - seen)
-            if recorder and self.bag_path is None:
-                missing.append(topics.RECORDER_NODE)
-            raise errors.RosEnvironmentError(f"not up within {timeout_s:g} s: {', '.join(missing)}")
-        finally:
-            try_shutdown(context=context)
+        probe = self.open_probe()
+        deadline = time.monotonic() + timeout_s
+        recorder = any(topics.RECORDER_NODE in c.nodes for c in self.children)
+        while time.monotonic() < deadline:
+            for child in self.children:
+                if not child.running():
+                    tail = "\n".join(child.lines[-15:])
+                    raise errors.RosEnvironmentError(
+                        f"{child.name} (pid {child.pid}) exited with code {child.popen.returncode} "
+                        f"during start-up:\n{tail}")
+            if waiting <= probe.seen and (not recorder or self.bag_path is not None):
+                return
+            probe.spin_for(0.1)
+        missing = sorted(waiting - probe.seen)
+        if recorder and self.bag_path is None:
+            missing.append(topics.RECORDER_NODE)
+        raise errors.RosEnvironmentError(f"not up within {timeout_s:g} s: {', '.join(missing)}")
 
     # --- stop --------------------------------------------------------------------------------
 
-    def stop(self, grace_s: float = 5.0) -> dict[str, int | None]:
+    def stop(self, grace_s: float = 5.0, unresponsive: Sequence[str] = ()) -> dict[str, int | None]:
         """Stop every child by PID (SIGINT, then SIGTERM, then SIGKILL); returns the exit codes.
 
-        In waves, each signalled at once and waited for together (a node takes ~1 s to exit on a
+        The children holding an `unresponsive` node get SIGKILL at once (a frozen process acts on
+        no other signal; the plant stops the axes itself when the controller's commands end). Then in
+        waves, each signalled at once and waited for together (a node takes ~1 s to exit on a
         loaded host): the controller first (the plant then stops the axes itself), then the
         other machine nodes, the recorder last so that it records the shutdown and finalises."""
+        if self.probe is not None:
+            self.probe.close()
+            self.probe = None
         ordered = sorted(self.children, key=lambda c: STOP_ORDER.index(c.name))
+        for child in ordered:
+            if child.running() and set(child.nodes) & set(unresponsive):
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(child.pid, signal.SIGKILL)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    child.popen.wait(3.0)
         waves = [[c for c in ordered if c.name == "controller"],
                  [c for c in ordered if c.name not in ("controller", "recorder")],
                  [c for c in ordered if c.name == "recorder"]]

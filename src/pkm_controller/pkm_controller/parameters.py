@@ -366,5 +366,18 @@ AGGREGATOR = ParameterTable(topics.AGGREGATOR_NODE, (
 ))
 """pkm_diagnostic_aggregator (nodes/aggregator_node.py; it reads config/aggregator.yaml itself)."""
 
-TABLES = (CONTROLLER, WATCHDOG, PLANT, RECORDER, PLAYER, AGGREGATOR)
+LAUNCHER = ParameterTable("pkm_launcher", (
+    ParameterSpec("discovery_wait_s", 1.5,
+                  "how long `./pkm up` and `./pkm replay` watch the ROS graph for a machine already "
+                  "up before starting, s (discovery on one host takes ~0.1-1 s)",
+                  within(0.2, 10.0, "s")),
+    ParameterSpec("silence_timeout_s", 3.0,
+                  "a node whose diagnostics (1 Hz heartbeat) are not seen for this long is reported "
+                  "and the machine is stopped, s",
+                  within(1.5, 60.0, "s")),
+))
+"""pkm_launcher: the probe node of `./pkm up` (launcher.py, machine_probe.py; no YAML file, the
+CLI sets them: --discovery-wait, --silence-timeout)."""
+
+TABLES = (CONTROLLER, WATCHDOG, PLANT, RECORDER, PLAYER, AGGREGATOR, LAUNCHER)
 """Every node's table."""

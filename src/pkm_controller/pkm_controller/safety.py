@@ -56,16 +56,18 @@ class MessageEnum(enum.IntEnum):
 
 
 class WatchdogStatus(MessageEnum):
-    """Watchdog status; same values as the STATUS_* constants of SingularityMargins.msg
-    (and of moveit_servo's StatusCode where they exist)."""
+    """Watchdog status; same values as the STATUS_* constants of SingularityMargins.msg, which
+    are those of MoveIt Servo's StatusCode in Jazzy (moveit_servo/utils/datatypes.hpp) where they
+    exist: DECELERATE_LEAVING is Servo's DECELERATE_FOR_LEAVING_SINGULARITY (3), JOINT_BOUND its
+    JOINT_BOUND (6); STALE_INPUT (8) is pkm's own, past Servo's POSE_ACHIEVED (7)."""
 
     INVALID_INPUT = -1
     OK = 0
     DECELERATE_APPROACHING = 1
     HALT = 2
-    JOINT_BOUND = 5
-    DECELERATE_LEAVING = 6
-    STALE_INPUT = 7
+    DECELERATE_LEAVING = 3
+    JOINT_BOUND = 6
+    STALE_INPUT = 8
 
 
 class CommandStatus(MessageEnum):

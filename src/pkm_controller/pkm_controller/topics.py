@@ -82,6 +82,10 @@ MACHINE_TOPICS: tuple[TopicSpec, ...] = (
 )
 """Every topic of the machine; the recorder records all of them."""
 
+COMMAND_TOPICS: tuple[TopicSpec, ...] = (TOOL_SETPOINT, TOOL_TRAJECTORY)
+"""The machine's command inputs: what `./pkm replay` plays onto a live machine by default (they go
+through the controller's checks); every other topic there needs --onto-live-machine."""
+
 # Services.
 CONTROLLER_ENABLE = ("/pkm_controller/enable", "pkm_interfaces/srv/SetEnabled")
 CONTROLLER_HALT = ("/pkm_controller/halt", "pkm_interfaces/srv/Halt")

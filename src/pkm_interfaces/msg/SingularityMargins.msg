@@ -1,14 +1,18 @@
 # Singularity and performance-region margins of the pkm machine at one pose, with the
 # thresholds in force and the watchdog's status (modelled on MoveIt Servo's StatusCode).
 
-# Status codes (same values as moveit_servo StatusCode where they exist).
+# Status codes: the values of MoveIt Servo's StatusCode in Jazzy (moveit_servo/utils/
+# datatypes.hpp: INVALID -1, NO_WARNING 0, DECELERATE_FOR_APPROACHING_SINGULARITY 1,
+# HALT_FOR_SINGULARITY 2, DECELERATE_FOR_LEAVING_SINGULARITY 3, JOINT_BOUND 6) where they
+# exist; Servo's collision codes (4, 5) and POSE_ACHIEVED (7) are not used. STALE_INPUT is
+# pkm's own, past Servo's codes. (Humble's servo had JOINT_BOUND 5, DECELERATE_LEAVING 6.)
 int8 STATUS_INVALID_INPUT = -1
 int8 STATUS_OK = 0
 int8 STATUS_DECELERATE_APPROACHING = 1
 int8 STATUS_HALT = 2
-int8 STATUS_JOINT_BOUND = 5
-int8 STATUS_DECELERATE_LEAVING = 6
-int8 STATUS_STALE_INPUT = 7
+int8 STATUS_DECELERATE_LEAVING = 3
+int8 STATUS_JOINT_BOUND = 6
+int8 STATUS_STALE_INPUT = 8
 
 std_msgs/Header header
 

@@ -17,6 +17,7 @@ from pkm_controller.cli.api.exit_codes import (
     EXIT_CONFIG,
     EXIT_INPUT,
     EXIT_INTERRUPTED,
+    EXIT_MACHINE_UP,
     EXIT_NOT_OK,
     EXIT_OK,
     EXIT_ROS,
@@ -31,6 +32,7 @@ _ERROR_EXIT_CODES: list[tuple[type[BaseException], int]] = [
     (errors.BagError, EXIT_BAG),
     (errors.RosEnvironmentError, EXIT_ROS),
     (errors.CommandTimeout, EXIT_TIMEOUT),
+    (errors.MachineUpError, EXIT_MACHINE_UP),
     (errors.PkmError, EXIT_NOT_OK),
 ]
 

@@ -140,11 +140,15 @@ class ControlLoop:
     def start(self) -> None:
         self._thread.start()
 
-    def stop(self, timeout_s: float = 2.0) -> None:
-        """Stop after the current period; returns when the thread has ended (or timeout_s)."""
+    def stop(self, timeout_s: float = 2.0) -> bool:
+        """Stop after the current period; returns True once the thread has ended, False when it
+        is still running after timeout_s (the caller must then not destroy what it uses)."""
         self._stop.set()
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
+        if self._thread is threading.current_thread():
+            return False
+        if self._thread.is_alive():
             self._thread.join(timeout_s)
+        return not self._thread.is_alive()
 
     def _prepare_thread(self) -> None:
         with contextlib.suppress(OSError, AttributeError):

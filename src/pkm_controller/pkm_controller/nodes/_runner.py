@@ -7,6 +7,7 @@ Kept out of the node classes so that each node file holds one node and nothing e
 from __future__ import annotations
 
 import gc
+import os
 import signal
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -20,6 +21,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import try_shutdown
 
 from pkm_controller.errors import ConfigError
@@ -75,12 +77,30 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     run_nodes([factory], args)
 
 
+SIGNAL_POLL_S = 0.1
+"""The executor's wait between looks at the stop request (s): how late a signal ends the spin."""
+
+LOOP_STOP_TIMEOUT_S = 5.0
+"""How long the clean-up waits for the loop thread's current period to end (s); one period is
+2 ms, but a loaded 2-core host has descheduled a thread for 0.3 s."""
+
+
 def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None) -> None:
     """Run nodes in this process: one executor for their rare work (services, parameters,
-    diagnostics), one ControlLoop stepping each node's period in the order given."""
-    # rclpy's default signal handlers (SignalHandlerOptions.ALL) turn SIGINT and SIGTERM into a
-    # context shutdown, which ends the spin with ExternalShutdownException.
-    rclpy.init(args=list(args) if args is not None else None)
+    diagnostics), one ControlLoop stepping each node's period in the order given.
+
+    SIGINT and SIGTERM only end the spin; then, in this order, the loop thread is stopped and
+    joined, the nodes are closed and destroyed, the context is shut down. rclpy's own handlers
+    (SignalHandlerOptions.ALL) shut the context down at the signal, while the loop thread may be
+    inside take_message or publish on it: 2 of 33 clean stops of `./pkm up` ended with a node
+    exiting 1 and a traceback from take_message (issue 9)."""
+    stop_requested: list[int] = []
+    rclpy.init(args=list(args) if args is not None else None,
+               signal_handler_options=SignalHandlerOptions.NO)
+    # The handler only records the signal (anything that takes a lock can deadlock when the signal
+    # lands while this thread holds it); the spin below looks at it every SIGNAL_POLL_S.
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda received, _frame: stop_requested.append(received))
     nodes: list[Node] = []
     loop = None
     try:
@@ -89,8 +109,10 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
             node = factory()
             nodes.append(node)
             executor.add_node(node)
-        loop = start_loop(nodes, name="+".join(n.get_name() for n in nodes))
-        executor.spin()
+        if not stop_requested:
+            loop = start_loop(nodes, name="+".join(n.get_name() for n in nodes))
+        while not stop_requested and rclpy.ok():
+            executor.spin_once(timeout_sec=SIGNAL_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -98,8 +120,12 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
         # clean-up short.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if loop is not None:
-            loop.stop()  # before the entities it takes from are destroyed
+        if loop is not None and not loop.stop(LOOP_STOP_TIMEOUT_S):
+            # Destroying what the thread still takes from is the race this order avoids: leave
+            # without the clean-up rather than crash in it.
+            sys.stderr.write(f"{loop.name}: control loop did not stop within {LOOP_STOP_TIMEOUT_S:g} s\n")
+            sys.stderr.flush()
+            os._exit(1)
         for node in reversed(nodes):
             close = getattr(node, "close", None)
             if close is not None:

@@ -10,4 +10,8 @@ EXIT_INPUT = 4
 EXIT_BAG = 5
 EXIT_ROS = 6
 EXIT_TIMEOUT = 7
+EXIT_MACHINE_UP = 8
+"""A machine is already up on the DDS domain: nothing was started (`up`), nothing played (`replay`)."""
+EXIT_NODE_SILENT = 9
+"""`./pkm up` stopped the machine because a node stopped responding (named on stderr)."""
 EXIT_INTERRUPTED = 130

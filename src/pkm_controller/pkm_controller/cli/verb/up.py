@@ -1,14 +1,20 @@
-"""`./pkm up`: bring up the simulated machine (one process per node) until Ctrl-C or SIGTERM."""
+"""`./pkm up`: bring up the simulated machine (one process per node) until Ctrl-C or SIGTERM.
+
+Refuses (exit EXIT_MACHINE_UP, nothing started) when a node of a role it would start is already
+on the DDS domain; stops the machine (exit EXIT_NODE_SILENT) when a node stops responding."""
 
 from __future__ import annotations
 
 import argparse
 import signal
 import sys
-import time
 
+from pkm_controller import parameters
 from pkm_controller.cli.api.arguments import control_rate_hz
+from pkm_controller.cli.api.exit_codes import EXIT_NODE_SILENT, EXIT_NOT_OK, EXIT_OK
 from pkm_controller.cli.verb import Verb
+
+_LAUNCHER = parameters.LAUNCHER
 
 NODE_CHOICES = ("controller", "watchdog", "plant", "aggregator", "recorder")
 """The nodes `--only` can name (the launcher's node names)."""
@@ -36,6 +42,12 @@ class UpVerb(Verb):
                             help="SCHED_FIFO priority of the control loops, 1-99, 0 = normal scheduling "
                                  "(default: the nodes' parameter, 50; without root or CAP_SYS_NICE the "
                                  "loops say so and run unprioritised)")
+        parser.add_argument("--silence-timeout", type=float, default=None, metavar="S",
+                            help="stop the machine when a node publishes no diagnostics for S seconds "
+                                 f"(default {_LAUNCHER['silence_timeout_s'].default:g})")
+        parser.add_argument("--discovery-wait", type=float, default=None, metavar="S",
+                            help="watch the ROS graph S seconds for a machine already up before starting "
+                                 f"(default {_LAUNCHER['discovery_wait_s'].default:g})")
 
     def main(self, args: argparse.Namespace) -> int:
         from pkm_controller.launcher import Launcher, LaunchOptions
@@ -43,7 +55,8 @@ class UpVerb(Verb):
         options = LaunchOptions(machine_file=args.machine, only=args.only,
                                 single_process=args.single_process, record=not args.no_record,
                                 run_name=args.run_name, bag_path=args.bag, rate_hz=args.rate,
-                                realtime_priority=args.realtime_priority)
+                                realtime_priority=args.realtime_priority,
+                                silence_timeout_s=args.silence_timeout, discovery_wait_s=args.discovery_wait)
         # The handler only records the signal: anything that takes a lock (threading.Event.set)
         # can deadlock when the signal lands while the main thread holds that lock. SIGTERM is
         # turned into the same clean stop as Ctrl-C.
@@ -51,12 +64,19 @@ class UpVerb(Verb):
         signal.signal(signal.SIGTERM, lambda signum, _frame: stop_signals.append(signum))
         launcher = Launcher(options)
         try:
+            launcher.refuse_if_up()  # MachineUpError: nothing started
+        except BaseException:
+            launcher.stop()
+            raise
+        silent: dict[str, float] = {}
+        try:
             for child in launcher.start():
                 print(f"started {child.name} (pid {child.pid}): {' '.join(child.nodes)}", flush=True)
             launcher.wait_ready(args.ready_timeout)
             print("machine up" + (f"; recording to {launcher.bag_path}" if launcher.bag_path else "")
                   + "; Ctrl-C to stop", flush=True)
             signal.signal(signal.SIGINT, lambda signum, _frame: stop_signals.append(signum))
+            probe = launcher.open_probe()
             while not stop_signals:
                 dead = [c for c in launcher.children if not c.running()]
                 if dead:
@@ -64,13 +84,23 @@ class UpVerb(Verb):
                         print(f"{child.name} (pid {child.pid}) exited with code {child.popen.returncode}",
                               file=sys.stderr)
                     break
-                time.sleep(0.2)
+                silent = launcher.silent_nodes()
+                if silent:
+                    for name, age in sorted(silent.items()):
+                        print(f"{name} is not responding: no diagnostics for {age:.1f} s (bound "
+                              f"{probe.silence_timeout_s:g} s); stopping the machine", file=sys.stderr,
+                              flush=True)
+                    probe.report_silent(silent)
+                    break
+                probe.spin_for(0.2)
         except KeyboardInterrupt:
             stop_signals.append(signal.SIGINT)  # Ctrl-C before the machine was up
         finally:
-            codes = launcher.stop()
+            codes = launcher.stop(unresponsive=tuple(silent))
             print("stopped: " + ", ".join(f"{name} (exit {code})" for name, code in codes.items()),
                   flush=True)
             if launcher.bag_path:
                 print(f"bag: {launcher.bag_path}")
-        return 0 if stop_signals else 1
+        if silent:
+            return EXIT_NODE_SILENT
+        return EXIT_OK if stop_signals else EXIT_NOT_OK
