@@ -43,13 +43,31 @@ from pkm_controller import errors, topics
 from pkm_controller.machine_probe import ROLE_NODES, MachineProbe
 
 PACKAGE_DIR = Path(__file__).resolve().parent
-CONFIG_DIR = PACKAGE_DIR.parent / "config"
+
+
+def _config_dir() -> Path:
+    """config/ of the source tree, else share/pkm_controller/config of an install (as
+    machine.default_machine_file looks for machine.yaml)."""
+    source = PACKAGE_DIR.parent / "config"
+    if source.is_dir():
+        return source
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        installed = Path(prefix) / "share" / "pkm_controller" / "config"
+        if prefix and installed.is_dir():
+            return installed
+    return source
+
+
+CONFIG_DIR = _config_dir()
 
 NODES = ("controller", "watchdog", "plant", "aggregator", "recorder")
 NODE_NAMES = {"controller": topics.CONTROLLER_NODE, "watchdog": topics.WATCHDOG_NODE,
               "plant": topics.PLANT_NODE, "aggregator": topics.AGGREGATOR_NODE,
               "recorder": topics.RECORDER_NODE}
 NODE_MODULES = {name: f"pkm_controller.nodes.{name}_node" for name in NODES}
+NODE_EXECUTABLES = {name: name for name in NODES}
+"""The console script of each node (setup.py; `ros2 run pkm_controller <executable>`), which
+launch/pkm.launch.py starts where `./pkm up` runs `python -m <module>`."""
 # Stop order: commands first (the plant stops the axes on its own), the recorder last.
 STOP_ORDER = ("controller", "watchdog", "plant", "machine", "aggregator", "recorder")
 
@@ -125,6 +143,31 @@ def ros_args(node: str, options: LaunchOptions) -> list[str]:
     for override in options.params.get(node, []):
         args += ["-p", override]
     return args
+
+
+@dataclass(frozen=True)
+class NodePlan:
+    """One node as `./pkm up` starts it, in the terms of a ROS 2 launch file."""
+
+    role: str
+    executable: str
+    node_name: str
+    params_files: tuple[str, ...]
+    """File names in config/ (installed as share/pkm_controller/config)."""
+    overrides: tuple[str, ...]
+    """`name:=value` parameters after the files."""
+
+
+def launch_plan(options: LaunchOptions) -> list[NodePlan]:
+    """The nodes of `options` (one process each) as launch/pkm.launch.py starts them: the same
+    executables, node names, parameter files and overrides as `./pkm up` (one table, ros_args)."""
+    plan = []
+    for node in options.selected():
+        args = ros_args(node, options)
+        files = tuple(Path(args[i + 1]).name for i, a in enumerate(args) if a == "--params-file")
+        overrides = tuple(args[i + 1] for i, a in enumerate(args) if a == "-p")
+        plan.append(NodePlan(node, NODE_EXECUTABLES[node], NODE_NAMES[node], files, overrides))
+    return plan
 
 
 def rate_overrides(node: str, rate_hz: float | None) -> list[str]:

@@ -6,6 +6,7 @@ on the DDS domain; stops the machine (exit EXIT_NODE_SILENT) when a node stops r
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 
@@ -42,6 +43,10 @@ class UpVerb(Verb):
                             help="SCHED_FIFO priority of the control loops, 1-99, 0 = normal scheduling "
                                  "(default: the nodes' parameter, 50; without root or CAP_SYS_NICE the "
                                  "loops say so and run unprioritised)")
+        parser.add_argument("--network", action="store_true",
+                            help="discover nodes on the local network too (ROS_AUTOMATIC_DISCOVERY_RANGE="
+                                 "SUBNET), e.g. for `--only` subsets on two hosts; default: this host only "
+                                 "(unless the environment says otherwise). DDS traffic is not encrypted.")
         parser.add_argument("--silence-timeout", type=float, default=None, metavar="S",
                             help="stop the machine when a node publishes no diagnostics for S seconds "
                                  f"(default {_LAUNCHER['silence_timeout_s'].default:g})")
@@ -51,6 +56,13 @@ class UpVerb(Verb):
 
     def main(self, args: argparse.Namespace) -> int:
         from pkm_controller.launcher import Launcher, LaunchOptions
+
+        if args.network:
+            # Going onto the network is an explicit choice: this process (its graph probe) and
+            # every node it starts discover over the subnet.
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+            os.environ.pop("ROS_LOCALHOST_ONLY", None)
+        print(f"discovery: {discovery_scope(os.environ)}", flush=True)
 
         options = LaunchOptions(machine_file=args.machine, only=args.only,
                                 single_process=args.single_process, record=not args.no_record,
@@ -104,3 +116,13 @@ class UpVerb(Verb):
         if silent:
             return EXIT_NODE_SILENT
         return EXIT_OK if stop_signals else EXIT_NOT_OK
+
+
+def discovery_scope(environ: dict[str, str] | os._Environ[str]) -> str:
+    """What the nodes' discovery reaches, in words, from the ROS variables of `environ`."""
+    scope = environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "") or "SUBNET (rmw default)"
+    peers = environ.get("ROS_STATIC_PEERS", "")
+    text = {"LOCALHOST": "LOCALHOST (this host only)", "OFF": "OFF (static peers only)",
+            "SUBNET": "SUBNET (the local network)"}.get(scope, scope)
+    return (text + (f", static peers {peers}" if peers else "")
+            + f", ROS_DOMAIN_ID {environ.get('ROS_DOMAIN_ID', '0')}")
