@@ -65,7 +65,8 @@ fi
 
 # --- 3. colcon build -----------------------------------------------------------------------
 src_files=$(cd "$ROOT" && find src/pkm_interfaces src/pkm_controller/package.xml src/pkm_controller/setup.py \
-  src/pkm_controller/setup.cfg src/pkm_controller/resource src/pkm_controller/config -type f | LC_ALL=C sort)
+  src/pkm_controller/setup.cfg src/pkm_controller/resource src/pkm_controller/config \
+  src/pkm_controller/launch -type f | LC_ALL=C sort)
 build_hash=$(cd "$ROOT" && { echo "$lock_hash"; hash_files $src_files; } | sha256sum | cut -c1-16)
 if [ ! -f "$WS/install/share/pkm_interfaces/package.xml" ] || [ "$(cat "$WS/.pkm-build" 2>/dev/null)" != "$build_hash" ]; then
   work "colcon build of pkm_interfaces and pkm_controller into ros_ws/ (about 15 s)"

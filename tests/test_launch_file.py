@@ -118,3 +118,5 @@ def test_setup_installs_the_launch_file():
     text = (PACKAGE / "setup.py").read_text()
     assert '(f"share/{PACKAGE}/launch", glob("launch/*.launch.py"))' in text
     assert LAUNCH_FILE.is_file()
+    installed = REPO_ROOT / "ros_ws" / "install" / "share" / "pkm_controller" / "launch" / LAUNCH_FILE.name
+    assert installed.read_text() == LAUNCH_FILE.read_text()  # colcon (make setup) installed it

@@ -16,7 +16,7 @@ from conftest import wait_for
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", "--no-record"]
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", "--no-record", "--realtime-priority", "0"]
 SECURITY_FILES = ("identity_ca.cert.pem", "cert.pem", "key.pem", "permissions_ca.cert.pem",
                   "governance.p7s", "permissions.p7s")
 
@@ -75,7 +75,8 @@ def test_enforced_security_fails_closed_with_the_pypi_fast_dds(spawn, tmp_path):
         (enclave / name).write_text("placeholder\n")
     env = {**os.environ, "ROS_SECURITY_ENABLE": "true", "ROS_SECURITY_STRATEGY": "Enforce",
            "ROS_SECURITY_KEYSTORE": str(tmp_path / "keystore"), "ROS_SECURITY_ENCLAVE_OVERRIDE": "/pkm"}
-    up = spawn([*UP, "--only", "aggregator", "--ready-timeout", "40"], timeout_s=90, name="up-secure", env=env)
+    up = spawn([*UP, "--only", "aggregator", "--ready-timeout", "40"], timeout_s=90, name="up-secure",
+               env=env)
     assert wait_for(lambda: not up.running(), 80.0), up.output()
     out = up.output()
     assert up.popen.returncode != 0 and "machine up" not in out, out

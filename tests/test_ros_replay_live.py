@@ -19,7 +19,7 @@ from test_replay import reference_bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", "--no-record"]
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", "--no-record", "--realtime-priority", "0"]
 
 
 def test_replay_onto_a_live_machine_plays_only_the_commands(spawn):

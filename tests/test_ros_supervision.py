@@ -22,7 +22,9 @@ from ros_client import MachineClient
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up"]
+# Without SCHED_FIFO: what is tested does not need it, and on a shared 2-core host real-time
+# loops of several machines leave normal processes (the launcher, the test) starved.
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", "--realtime-priority", "0"]
 
 
 def _pids(output: str) -> dict[str, int]:
@@ -38,21 +40,21 @@ def _alive(pid: int) -> bool:
 
 
 def _machine_up(proc) -> bool:
-    return wait_for(lambda: "machine up" in proc.output() or not proc.running(), 45.0)
+    return wait_for(lambda: "machine up" in proc.output() or not proc.running(), 90.0)
 
 
 def test_a_second_up_is_refused_and_the_first_machine_still_moves(spawn):
-    first = spawn([*UP, "--no-record"], timeout_s=120, name="up-first")
+    first = spawn([*UP, "--no-record"], timeout_s=240, name="up-first")
     assert _machine_up(first), first.output()
-    second = spawn([*UP, "--no-record"], timeout_s=60, name="up-second")
-    assert wait_for(lambda: not second.running(), 30.0), second.output()
+    second = spawn([*UP, "--no-record"], timeout_s=90, name="up-second")
+    assert wait_for(lambda: not second.running(), 75.0), second.output()
     out = second.output()
     assert second.popen.returncode == EXIT_MACHINE_UP, out
     assert "a machine is already up" in out and "pkm_controller" in out, out
     assert "started " not in out, out  # refused before any node was started
     # A partial machine of the roles that are up is refused too; the first is still whole.
-    plant_again = spawn([*UP, "--only", "plant"], timeout_s=60, name="up-plant-again")
-    assert wait_for(lambda: not plant_again.running(), 30.0), plant_again.output()
+    plant_again = spawn([*UP, "--only", "plant"], timeout_s=90, name="up-plant-again")
+    assert wait_for(lambda: not plant_again.running(), 75.0), plant_again.output()
     assert plant_again.popen.returncode == EXIT_MACHINE_UP, plant_again.output()
     assert "plant: node pkm_plant is up" in plant_again.output()
     assert first.running(), first.output()
@@ -68,8 +70,8 @@ def test_a_second_up_is_refused_and_the_first_machine_still_moves(spawn):
 
 @pytest.mark.parametrize("frozen", ["plant", "controller"])
 def test_a_frozen_node_is_named_and_the_machine_stopped(spawn, frozen):
-    bound_s = 2.0
-    up = spawn([*UP, "--no-record", "--silence-timeout", str(bound_s)], timeout_s=120, name=f"up-{frozen}")
+    bound_s = 3.0
+    up = spawn([*UP, "--no-record", "--silence-timeout", str(bound_s)], timeout_s=180, name=f"up-{frozen}")
     assert _machine_up(up), up.output()
     pids = _pids(up.output())
     node_name = {"plant": "pkm_plant", "controller": "pkm_controller"}[frozen]
@@ -98,7 +100,7 @@ def test_a_frozen_node_is_named_and_the_machine_stopped(spawn, frozen):
 
 def test_repeated_clean_stops_all_exit_0_without_a_traceback(spawn):
     for attempt in range(5):
-        up = spawn([*UP, "--no-record"], timeout_s=90, name=f"up-clean-{attempt}")
+        up = spawn([*UP, "--no-record"], timeout_s=150, name=f"up-clean-{attempt}")
         assert _machine_up(up), up.output()
         time.sleep(0.5)  # the loops are running at the signal
         up.send_signal(signal.SIGINT)

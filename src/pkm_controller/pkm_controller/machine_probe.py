@@ -52,6 +52,9 @@ ROLE_TOPICS: Mapping[str, str] = {
 SETTLE_S = 0.5
 """Once a role shows up, the graph is watched this much longer (s) so the message names it well."""
 
+CONFIRM_S = 0.3
+"""Before a node is called silent, the probe takes its queued samples for this long (s)."""
+
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 """rmw's node name of an endpoint whose participant is not fully discovered yet."""
 
@@ -70,7 +73,7 @@ class MachineProbe:
             values = declare_parameters(self.node, parameters.LAUNCHER)
             self.discovery_wait_s = float(values["discovery_wait_s"])
             self.silence_timeout_s = float(values["silence_timeout_s"])
-            self._started = time.monotonic()
+            self._started = time.time()
             self.last_seen: dict[str, float] = {}
             self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
                                           qos_profile(topics.DIAGNOSTICS.qos))
@@ -83,9 +86,15 @@ class MachineProbe:
             raise
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        now = time.monotonic()
+        # The array's stamp (the publisher's clock, this host's for the launcher's children), not
+        # the time this callback runs: a probe starved by a loaded host must not take its own lateness
+        # for the nodes' silence.
+        now = time.time()
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        heard = stamp if 0.0 < stamp <= now + 1.0 else now
         for status in msg.status:
-            self.last_seen[status.name.split(":")[0]] = now
+            name = status.name.split(":")[0]
+            self.last_seen[name] = max(self.last_seen.get(name, 0.0), heard)
 
     @property
     def seen(self) -> set[str]:
@@ -140,12 +149,21 @@ class MachineProbe:
     # --- supervision ------------------------------------------------------------------------
 
     def silent(self, nodes: Iterable[str], bound_s: float | None = None) -> dict[str, float]:
-        """{node: seconds since its last diagnostics} for each of `nodes` silent longer than
-        bound_s (default silence_timeout_s); a node never seen counts from the probe's start."""
+        """{node: seconds since its last diagnostics (by their stamps)} for each of `nodes` silent
+        longer than bound_s (default silence_timeout_s); a node never seen counts from the probe's
+        start."""
         bound = self.silence_timeout_s if bound_s is None else bound_s
-        now = time.monotonic()
-        ages = {name: now - self.last_seen.get(name, self._started) for name in nodes}
-        return {name: age for name, age in ages.items() if age > bound}
+        watched = tuple(nodes)
+
+        def ages() -> dict[str, float]:
+            now = time.time()
+            return {name: now - self.last_seen.get(name, self._started) for name in watched}
+
+        if not any(age > bound for age in ages().values()):
+            return {}
+        # Take what is already queued before calling a node silent.
+        self.spin_for(CONFIRM_S)
+        return {name: age for name, age in ages().items() if age > bound}
 
     def report_silent(self, silent: Mapping[str, float]) -> None:
         """One ERROR status on /diagnostics naming the silent nodes."""
