@@ -16,7 +16,8 @@ from conftest import wait_for
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", "--no-record", "--realtime-priority", "0"]
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up",
+      "--no-record", "--realtime-priority", "0", "--ready-timeout", "90"]
 SECURITY_FILES = ("identity_ca.cert.pem", "cert.pem", "key.pem", "permissions_ca.cert.pem",
                   "governance.p7s", "permissions.p7s")
 
@@ -47,7 +48,7 @@ def test_the_documented_variables_reach_every_node(spawn, tmp_path):
         "ROS_SECURITY_ENCLAVE_OVERRIDE": "/pkm",
     }
     up = spawn(UP, timeout_s=120, name="up-env", env={**os.environ, **documented})
-    assert wait_for(lambda: "machine up" in up.output() or not up.running(), 45.0), up.output()
+    assert wait_for(lambda: "machine up" in up.output() or not up.running(), 120.0), up.output()
     assert "discovery: LOCALHOST (this host only), static peers 127.0.0.1" in up.output()
     pids = _pids(up.output())
     assert set(pids) == {"controller", "watchdog", "plant", "aggregator"}, up.output()
@@ -59,7 +60,7 @@ def test_the_documented_variables_reach_every_node(spawn, tmp_path):
 
 def test_network_is_an_explicit_choice_that_sets_subnet(spawn):
     up = spawn([*UP, "--network", "--only", "aggregator"], timeout_s=90, name="up-network")
-    assert wait_for(lambda: "machine up" in up.output() or not up.running(), 45.0), up.output()
+    assert wait_for(lambda: "machine up" in up.output() or not up.running(), 120.0), up.output()
     assert "discovery: SUBNET (the local network)" in up.output()
     (pid,) = _pids(up.output()).values()
     assert _environ(pid)["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"

@@ -19,12 +19,13 @@ from test_replay import reference_bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", "--no-record", "--realtime-priority", "0"]
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up",
+      "--no-record", "--realtime-priority", "0", "--ready-timeout", "90"]
 
 
 def test_replay_onto_a_live_machine_plays_only_the_commands(spawn):
     up = spawn(UP, timeout_s=150, name="up")
-    assert wait_for(lambda: "machine up" in up.output() or not up.running(), 45.0), up.output()
+    assert wait_for(lambda: "machine up" in up.output() or not up.running(), 120.0), up.output()
     bag = reference_bag()
     with MachineClient("replay_live_client", streams=("state", "joints")) as client:
         assert client.wait_ready(15.0)

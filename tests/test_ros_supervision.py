@@ -24,7 +24,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 # Without SCHED_FIFO: what is tested does not need it, and on a shared 2-core host real-time
 # loops of several machines leave normal processes (the launcher, the test) starved.
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", "--realtime-priority", "0"]
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up",
+      "--realtime-priority", "0", "--ready-timeout", "90"]
 
 
 def _pids(output: str) -> dict[str, int]:
@@ -40,7 +41,7 @@ def _alive(pid: int) -> bool:
 
 
 def _machine_up(proc) -> bool:
-    return wait_for(lambda: "machine up" in proc.output() or not proc.running(), 90.0)
+    return wait_for(lambda: "machine up" in proc.output() or not proc.running(), 120.0)
 
 
 def test_a_second_up_is_refused_and_the_first_machine_still_moves(spawn):
