@@ -93,7 +93,9 @@ def test_a_frozen_node_is_named_and_the_machine_stopped(spawn, frozen):
     out = up.output()
     assert up.popen.returncode == EXIT_NODE_SILENT, out
     assert f"{node_name} is not responding" in out, out
-    assert node_name in report.message and report.level == 2, report
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    assert node_name in report.message and report.level == DiagnosticStatus.ERROR, report
     # Noticed after the bound, not before (diagnostics come at 1 Hz).
     assert took >= bound_s, took
     assert not [name for name, pid in pids.items() if _alive(pid)], out

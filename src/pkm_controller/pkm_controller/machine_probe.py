@@ -23,7 +23,6 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import try_shutdown
 
@@ -63,13 +62,15 @@ class MachineProbe:
     """The launcher's node on the graph. Use as a context manager, or call close()."""
 
     def __init__(self, discovery_wait_s: float | None = None, silence_timeout_s: float | None = None) -> None:
-        overrides = [Parameter(name, value=float(value)) for name, value in
+        # As -p arguments, so that declare_parameters checks them by the table's rules.
+        overrides = [f"{name}:={float(value)!r}" for name, value in
                      (("discovery_wait_s", discovery_wait_s), ("silence_timeout_s", silence_timeout_s))
                      if value is not None]
         self.context = Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         try:
-            self.node = rclpy.create_node(PROBE_NODE, context=self.context, parameter_overrides=overrides)
+            cli_args = ["--ros-args", *(a for override in overrides for a in ("-p", override))]
+            self.node = rclpy.create_node(PROBE_NODE, context=self.context, cli_args=cli_args)
             values = declare_parameters(self.node, parameters.LAUNCHER)
             self.discovery_wait_s = float(values["discovery_wait_s"])
             self.silence_timeout_s = float(values["silence_timeout_s"])

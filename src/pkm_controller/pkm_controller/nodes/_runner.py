@@ -22,7 +22,7 @@ from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import try_shutdown
+from rclpy.utilities import ok, try_shutdown
 
 from pkm_controller.errors import ConfigError
 from pkm_controller.kinematics import Geometry
@@ -111,7 +111,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
             executor.add_node(node)
         if not stop_requested:
             loop = start_loop(nodes, name="+".join(n.get_name() for n in nodes))
-        while not stop_requested and rclpy.ok():
+        while not stop_requested and ok():
             executor.spin_once(timeout_sec=SIGNAL_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
