@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pkm_controller import errors, topics
+from pkm_controller import errors
 from pkm_controller.cli.api.ros_arguments import ros_string_list
 from pkm_controller.cli.verb import Verb
 
@@ -77,6 +77,7 @@ def live_machine_selection(bag: Path, named: list[str], remaps: dict[str, str], 
     """The topics to play: `named` (empty = all) when no machine is up; with one up, the command
     topics of the bag by default, and non-command topics (after remapping) only when named and
     confirmed. MachineUpError when refused, InputError when the bag has nothing to play."""
+    from pkm_controller import topics
     from pkm_controller.bag.info import bag_info
     from pkm_controller.machine_probe import MachineProbe
 

@@ -10,12 +10,9 @@ import os
 import signal
 import sys
 
-from pkm_controller import parameters
 from pkm_controller.cli.api.arguments import control_rate_hz
 from pkm_controller.cli.api.exit_codes import EXIT_NODE_SILENT, EXIT_NOT_OK, EXIT_OK
 from pkm_controller.cli.verb import Verb
-
-_LAUNCHER = parameters.LAUNCHER
 
 NODE_CHOICES = ("controller", "watchdog", "plant", "aggregator", "recorder")
 """The nodes `--only` can name (the launcher's node names)."""
@@ -49,10 +46,10 @@ class UpVerb(Verb):
                                  "(unless the environment says otherwise). DDS traffic is not encrypted.")
         parser.add_argument("--silence-timeout", type=float, default=None, metavar="S",
                             help="stop the machine when a node publishes no diagnostics for S seconds "
-                                 f"(default {_LAUNCHER['silence_timeout_s'].default:g})")
+                                 "(default: silence_timeout_s of parameters.LAUNCHER, 3 s)")
         parser.add_argument("--discovery-wait", type=float, default=None, metavar="S",
                             help="watch the ROS graph S seconds for a machine already up before starting "
-                                 f"(default {_LAUNCHER['discovery_wait_s'].default:g})")
+                                 "(default: discovery_wait_s of parameters.LAUNCHER, 1.5 s)")
 
     def main(self, args: argparse.Namespace) -> int:
         from pkm_controller.launcher import Launcher, LaunchOptions
