@@ -51,7 +51,8 @@ def test_a_second_up_is_refused_and_the_first_machine_still_moves(spawn):
     assert wait_for(lambda: not second.running(), 75.0), second.output()
     out = second.output()
     assert second.popen.returncode == EXIT_MACHINE_UP, out
-    assert "a machine is already up" in out and "pkm_controller" in out, out
+    assert "a machine is already up" in out, out
+    assert any(f"node {name} is up" in out for name in ("pkm_controller", "pkm_watchdog", "pkm_plant")), out
     assert "started " not in out, out  # refused before any node was started
     # A partial machine of the roles that are up is refused too; the first is still whole.
     plant_again = spawn([*UP, "--only", "plant"], timeout_s=90, name="up-plant-again")

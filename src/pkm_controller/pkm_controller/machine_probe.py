@@ -4,7 +4,7 @@
 of the domain), only its DDS participants. `MachineProbe` is one rclpy node in its own context
 (`pkm_launcher`), without rclpy's signal handlers (Ctrl-C stays the CLI's business), used:
 - before anything starts: `roles_up()` watches the graph for `discovery_wait_s` (discovery on one
-  host takes ~0.1-1 s) and names every machine role already present, by its node name or by a
+  host takes ~0.1-1 s) and names every machine role present, by its node name or by a
   publisher on that role's output topic (a renamed node, a player publishing /joint_states);
 - while starting: `seen` collects the node names of the /diagnostics statuses ("<node>: <task>");
 - while running: `silent(bound_s)` names the nodes whose diagnostics (their 1 Hz heartbeat) have
@@ -47,9 +47,6 @@ ROLE_TOPICS: Mapping[str, str] = {
 }
 """The output topic of each role: any publisher there, whatever its node name, holds the role."""
 
-
-SETTLE_S = 0.5
-"""Once a role shows up, the graph is watched this much longer (s) so the message names it well."""
 
 CONFIRM_S = 0.3
 """Before a node is called silent, the probe takes its queued samples for this long (s)."""
@@ -131,20 +128,15 @@ class MachineProbe:
         return found
 
     def roles_up(self, roles: Iterable[str] = tuple(ROLE_NODES)) -> dict[str, str]:
-        """Watch the graph for discovery_wait_s (returning as soon as a role shows up) and give
-        holders(roles)."""
-        wanted = tuple(roles)
+        """Watch the graph for discovery_wait_s (less once every role has shown up) and give
+        holders(roles). Endpoints and node names arrive piecemeal: the whole wait lets the
+        message name every role that is up, not only the first one discovered."""
+        wanted = tuple(role for role in roles if role in ROLE_NODES)
         deadline = time.monotonic() + self.discovery_wait_s
-        settling = False
         while True:
             found = self.holders(wanted)
-            if time.monotonic() >= deadline:
+            if len(found) == len(wanted) or time.monotonic() >= deadline:
                 return found
-            if found and not settling:
-                # Endpoints are often discovered before their node's name: a little longer for
-                # a message that names the nodes.
-                settling = True
-                deadline = min(deadline, time.monotonic() + SETTLE_S)
             self.spin_for(0.1)
 
     # --- supervision ------------------------------------------------------------------------
