@@ -16,6 +16,13 @@ node publishes diagnostics within ~1 s of construction); the recorder is up when
 stop), then the other machine nodes and the aggregator, recorder last; each child by its PID
 with SIGINT, then SIGTERM, then SIGKILL after timeouts. Children also get SIGTERM from the kernel
 if the launcher itself dies (PR_SET_PDEATHSIG).
+
+One machine per domain (issue 9): before starting anything, `refuse_if_up()` watches the graph
+(machine_probe) and refuses when a node of a selected role (controller, watchdog, plant,
+aggregator) is already up, so `--only` subsets on several hosts still make one machine.
+Supervision: after start-up each node's diagnostics are its heartbeat; `silent_nodes()` names the
+nodes not heard for silence_timeout_s (parameters.LAUNCHER), which `./pkm up` reports and then
+stops the machine, the silent processes by SIGKILL (a frozen process cannot act on SIGINT).
 """
 
 from __future__ import annotations
@@ -32,23 +39,35 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.utilities import try_shutdown
-
 from pkm_controller import errors, live_view, topics
-from pkm_controller.conversions import qos_profile
+from pkm_controller.machine_probe import ROLE_NODES, MachineProbe
 
 PACKAGE_DIR = Path(__file__).resolve().parent
-CONFIG_DIR = PACKAGE_DIR.parent / "config"
+
+
+def _config_dir() -> Path:
+    """config/ of the source tree, else share/pkm_controller/config of an install (as
+    machine.default_machine_file looks for machine.yaml)."""
+    source = PACKAGE_DIR.parent / "config"
+    if source.is_dir():
+        return source
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        installed = Path(prefix) / "share" / "pkm_controller" / "config"
+        if prefix and installed.is_dir():
+            return installed
+    return source
+
+
+CONFIG_DIR = _config_dir()
 
 NODES = ("controller", "watchdog", "plant", "aggregator", "scene", "recorder")
 NODE_NAMES = {"controller": topics.CONTROLLER_NODE, "watchdog": topics.WATCHDOG_NODE,
               "plant": topics.PLANT_NODE, "aggregator": topics.AGGREGATOR_NODE,
               "scene": topics.SCENE_NODE, "recorder": topics.RECORDER_NODE}
 NODE_MODULES = {name: f"pkm_controller.nodes.{name}_node" for name in NODES}
+NODE_EXECUTABLES = {name: name for name in NODES}
+"""The console script of each node (setup.py; `ros2 run pkm_controller <executable>`), which
+launch/pkm.launch.py starts where `./pkm up` runs `python -m <module>`."""
 # Stop order: commands first (the plant stops the axes on its own), the recorder last.
 STOP_ORDER = ("controller", "watchdog", "plant", "machine", "aggregator", "scene", "viewer", "recorder")
 
@@ -73,6 +92,10 @@ class LaunchOptions:
     """Also start the live view (nodes/foxglove_node.py, a process of its own, normal scheduling)."""
     foxglove_host: str = live_view.DEFAULT_HOST
     foxglove_port: int = live_view.DEFAULT_PORT
+    discovery_wait_s: float | None = None
+    """How long the graph is watched for a machine already up (s); None = parameters.LAUNCHER."""
+    silence_timeout_s: float | None = None
+    """A node without diagnostics this long is silent (s); None = parameters.LAUNCHER."""
 
     def selected(self) -> list[str]:
         chosen = list(self.only) if self.only else list(NODES)
@@ -126,6 +149,31 @@ def ros_args(node: str, options: LaunchOptions) -> list[str]:
     return args
 
 
+@dataclass(frozen=True)
+class NodePlan:
+    """One node as `./pkm up` starts it, in the terms of a ROS 2 launch file."""
+
+    role: str
+    executable: str
+    node_name: str
+    params_files: tuple[str, ...]
+    """File names in config/ (installed as share/pkm_controller/config)."""
+    overrides: tuple[str, ...]
+    """`name:=value` parameters after the files."""
+
+
+def launch_plan(options: LaunchOptions) -> list[NodePlan]:
+    """The nodes of `options` (one process each) as launch/pkm.launch.py starts them: the same
+    executables, node names, parameter files and overrides as `./pkm up` (one table, ros_args)."""
+    plan = []
+    for node in options.selected():
+        args = ros_args(node, options)
+        files = tuple(Path(args[i + 1]).name for i, a in enumerate(args) if a == "--params-file")
+        overrides = tuple(args[i + 1] for i, a in enumerate(args) if a == "-p")
+        plan.append(NodePlan(node, NODE_EXECUTABLES[node], NODE_NAMES[node], files, overrides))
+    return plan
+
+
 def rate_overrides(node: str, rate_hz: float | None) -> list[str]:
     """The parameters that set one machine-wide rate (Hz) on a node: the controller's control
     rate, the watchdog's loop, the plant's loop (its model steps at least at 1 kHz)."""
@@ -159,6 +207,34 @@ class Launcher:
         self.children: list[Child] = []
         self.bag_path: str | None = None
         self.viewer_address: str | None = None
+        self.probe: MachineProbe | None = None
+
+    # --- the graph ---------------------------------------------------------------------------
+
+    def open_probe(self) -> MachineProbe:
+        """The launcher's node on the graph (created once, closed by stop())."""
+        if self.probe is None:
+            self.probe = MachineProbe(self.options.discovery_wait_s, self.options.silence_timeout_s)
+        return self.probe
+
+    def refuse_if_up(self) -> None:
+        """MachineUpError when a node of a role this launch would start is already on the domain
+        (looked for during discovery_wait_s); nothing is started."""
+        roles = [role for role in self.options.selected() if role in ROLE_NODES]
+        found = self.open_probe().roles_up(roles)
+        if found:
+            domain = os.environ.get("ROS_DOMAIN_ID", "0")
+            raise errors.MachineUpError(
+                f"a machine is already up on ROS domain {domain}: "
+                + "; ".join(f"{role}: {evidence}" for role, evidence in sorted(found.items()))
+                + ". Stop it first, pick another ROS_DOMAIN_ID, or start only the missing roles (--only). "
+                "Nothing was started.")
+
+    def silent_nodes(self) -> dict[str, float]:
+        """{node: seconds without diagnostics} of the started nodes silent past the bound (the
+        recorder publishes no diagnostics: it is watched by its process only)."""
+        watched = [n for c in self.children for n in c.nodes if n != topics.RECORDER_NODE]
+        return self.open_probe().silent(watched)
 
     # --- start -------------------------------------------------------------------------------
 
@@ -219,50 +295,47 @@ class Launcher:
     def wait_ready(self, timeout_s: float = 20.0) -> None:
         """Block until every node is up; raise RosEnvironmentError naming the ones that are not."""
         waiting = {n for c in self.children for n in c.nodes if n != topics.RECORDER_NODE}
-        seen: set[str] = set()
-        context = Context()
-        rclpy.init(context=context)
-        try:
-            probe = rclpy.create_node("pkm_launcher_probe", context=context)
-
-            def on_diagnostics(msg: DiagnosticArray) -> None:
-                seen.update(s.name.split(":")[0] for s in msg.status)
-
-            probe.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, on_diagnostics,
-                                      qos_profile(topics.DIAGNOSTICS.qos))
-            executor = SingleThreadedExecutor(context=context)
-            executor.add_node(probe)
-            deadline = time.monotonic() + timeout_s
-            recorder = any(topics.RECORDER_NODE in c.nodes for c in self.children)
-            while time.monotonic() < deadline:
-                for child in self.children:
-                    if not child.running():
-                        tail = "\n".join(child.lines[-15:])
-                        raise errors.RosEnvironmentError(
-                            f"{child.name} (pid {child.pid}) exited with code {child.popen.returncode} "
-                            f"during start-up:\n{tail}")
-                viewer = self.options.foxglove and self.viewer_address is None  # its address not read yet
-                if waiting <= seen and (not recorder or self.bag_path is not None) and not viewer:
-                    return
-                executor.spin_once(timeout_sec=0.1)
-            missing = sorted(waiting - seen)
-            if recorder and self.bag_path is None:
-                missing.append(topics.RECORDER_NODE)
-            if self.options.foxglove and self.viewer_address is None:
-                missing.append(f"{topics.VIEWER_NODE} (its server address)")
-            raise errors.RosEnvironmentError(f"not up within {timeout_s:g} s: {', '.join(missing)}")
-        finally:
-            try_shutdown(context=context)
+        probe = self.open_probe()
+        deadline = time.monotonic() + timeout_s
+        recorder = any(topics.RECORDER_NODE in c.nodes for c in self.children)
+        while time.monotonic() < deadline:
+            for child in self.children:
+                if not child.running():
+                    tail = "\n".join(child.lines[-15:])
+                    raise errors.RosEnvironmentError(
+                        f"{child.name} (pid {child.pid}) exited with code {child.popen.returncode} "
+                        f"during start-up:\n{tail}")
+            viewer = self.options.foxglove and self.viewer_address is None  # its address not read yet
+            if waiting <= probe.seen and (not recorder or self.bag_path is not None) and not viewer:
+                return
+            probe.spin_for(0.1)
+        missing = sorted(waiting - probe.seen)
+        if recorder and self.bag_path is None:
+            missing.append(topics.RECORDER_NODE)
+        if self.options.foxglove and self.viewer_address is None:
+            missing.append(f"{topics.VIEWER_NODE} (its server address)")
+        raise errors.RosEnvironmentError(f"not up within {timeout_s:g} s: {', '.join(missing)}")
 
     # --- stop --------------------------------------------------------------------------------
 
-    def stop(self, grace_s: float = 5.0) -> dict[str, int | None]:
+    def stop(self, grace_s: float = 5.0, unresponsive: Sequence[str] = ()) -> dict[str, int | None]:
         """Stop every child by PID (SIGINT, then SIGTERM, then SIGKILL); returns the exit codes.
 
-        In waves, each signalled at once and waited for together (a node takes ~1 s to exit on a
+        The children holding an `unresponsive` node get SIGKILL at once (a frozen process acts on
+        no other signal; the plant stops the axes itself when the controller's commands end). Then in
+        waves, each signalled at once and waited for together (a node takes ~1 s to exit on a
         loaded host): the controller first (the plant then stops the axes itself), then the
         other machine nodes, the recorder last so that it records the shutdown and finalises."""
+        if self.probe is not None:
+            self.probe.close()
+            self.probe = None
         ordered = sorted(self.children, key=lambda c: STOP_ORDER.index(c.name))
+        for child in ordered:
+            if child.running() and set(child.nodes) & set(unresponsive):
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(child.pid, signal.SIGKILL)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    child.popen.wait(3.0)
         waves = [[c for c in ordered if c.name == "controller"],
                  [c for c in ordered if c.name not in ("controller", "recorder")],
                  [c for c in ordered if c.name == "recorder"]]

@@ -105,6 +105,10 @@ MACHINE_TOPICS: tuple[TopicSpec, ...] = (
 )
 """Every topic of the machine; the recorder records all of them."""
 
+COMMAND_TOPICS: tuple[TopicSpec, ...] = (TOOL_SETPOINT, TOOL_TRAJECTORY)
+"""The machine's command inputs: what `./pkm replay` plays onto a live machine by default (they go
+through the controller's checks); every other topic there needs --onto-live-machine."""
+
 # Services: the standard types (std_srvs), as ros2_control and most drivers use, so that
 # `ros2 service call` works with no custom type. A halt latches until resume (or reset_faults).
 CONTROLLER_ENABLE = ("/pkm_controller/enable", "std_srvs/srv/SetBool")
