@@ -61,7 +61,7 @@ def machine_bag(path, steps: int = 200, stall: tuple[int, int] | None = None):
                 reference_tool=np.array([0.01 * math.cos(i / 30), 0.01 * math.sin(i / 30), 0.0]),
                 feedback_tool=zero3, error_tool=zero3, goal_tool=zero3, mode=2,
                 status=0 if i < 150 else 4, reason="" if i < 150 else "outside the workspace",
-                last_command_stamp=header(i).stamp, arrived=False),
+                last_command_stamp=header(i).stamp, arrived=False, refused_index=-1),
         }
         point_xy = T["geometry_msgs/msg/Point"](x=0.01 * math.cos(i / 30), y=0.01 * math.sin(i / 30), z=0.0)
         pose = T["geometry_msgs/msg/PoseStamped"](

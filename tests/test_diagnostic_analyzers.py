@@ -18,7 +18,8 @@ MACHINE = [Status("pkm_controller: control loop", OK, "Desired frequency met", "
            Status("pkm_watchdog: inputs", OK, "inputs fresh"),
            Status("pkm_plant: axes", OK, "axes ok"),
            Status("pkm_plant: servo loop", OK, "Desired frequency met"),
-           Status("pkm_diagnostic_aggregator: aggregation", OK, "aggregating")]
+           Status("pkm_diagnostic_aggregator: aggregation", OK, "aggregating"),
+           Status("pkm_plant: command source", OK, "commands only from /pkm_controller")]
 
 
 def project_config() -> dict:
@@ -44,7 +45,7 @@ def test_the_project_config_groups_every_item_of_the_machine_under_full_paths():
     assert set(names) == {
         "/PKM", "/PKM/Controller", "/PKM/Controller/control loop", "/PKM/Controller/command",
         "/PKM/Watchdog", "/PKM/Watchdog/singularity margins", "/PKM/Watchdog/inputs",
-        "/PKM/Plant", "/PKM/Plant/axes", "/PKM/Plant/servo loop",
+        "/PKM/Plant", "/PKM/Plant/axes", "/PKM/Plant/servo loop", "/PKM/Plant/command source",
         "/PKM/Diagnostics", "/PKM/Diagnostics/aggregation"}
     assert len(names) == len(set(names))
     items = by_name(report.statuses)
@@ -266,7 +267,7 @@ def test_watch_renders_the_aggregated_tree_beside_the_tables():
 
     agg = Aggregator(project_config(), 0.0)
     slow = Status("pkm_plant: servo loop", WARN, "Frequency too low. 401.0 Hz")
-    agg.add([*MACHINE[:5], slow, MACHINE[6]], 0.0)
+    agg.add([*MACHINE[:5], slow, *MACHINE[6:]], 0.0)
     statuses = {}
     for s in agg.report(0.5).statuses:
         statuses[s.name] = DiagnosticStatus(name=s.name, level=bytes([s.level]), message=s.message)

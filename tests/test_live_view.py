@@ -47,12 +47,15 @@ def test_services_carry_the_request_and_response_of_their_srv_file():
     assert [(s.name, s.type_name) for s in services] == list(live_view.VIEW_SERVICES)
     by_name = {s.name: s for s in services}
     enable = by_name[topics.CONTROLLER_ENABLE[0]]
-    assert enable.request.type_name == "pkm_interfaces/srv/SetEnabled_Request"
-    assert enable.response.type_name == "pkm_interfaces/srv/SetEnabled_Response"
-    assert "bool enable" in enable.request.text and "---" not in enable.request.text
-    assert enable.response.text == "bool success\nstring message\n"
+    assert enable.request.type_name == "std_srvs/srv/SetBool_Request"
+    assert enable.response.type_name == "std_srvs/srv/SetBool_Response"
+    assert "bool data" in enable.request.text and "---" not in enable.request.text
+    assert [line.split("#")[0].split() for line in enable.response.text.splitlines()] == [
+        ["bool", "success"], ["string", "message"]]
     halt = by_name[topics.CONTROLLER_HALT[0]]
+    assert halt.request.type_name == "std_srvs/srv/Trigger_Request"
     assert "bool" not in halt.request.text  # an empty request (only its comment)
+    assert topics.CONTROLLER_RESUME[0] in by_name
 
 
 def test_a_missing_service_definition_is_reported_not_raised():

@@ -85,7 +85,7 @@ def test_a_foxglove_client_lists_subscribes_and_decodes_the_machine(spawn, node_
 
     watched = [topics.JOINT_STATES.name, topics.MARGINS_MEASURED.name, *(s.name for s in scene_topics())]
     result = run_client(node_binary, url, "--topics", ",".join(watched), "--count", "3",
-                        "--call", '/pkm_controller/enable={"enable":true}', "--call", "/pkm_controller/halt",
+                        "--call", '/pkm_controller/enable={"data":true}', "--call", "/pkm_controller/halt",
                         "--parameters", "--set", "/pkm_controller.command_timeout_s=2.0", timeout_s=90)
     assert [e for e in result["errors"] if not e.startswith("status")] == [], result["errors"]
     # foxglove-sdk 0.30 speaks foxglove.sdk.v1, which the client offered beside foxglove.websocket.v1.
@@ -119,7 +119,7 @@ def test_a_foxglove_client_lists_subscribes_and_decodes_the_machine(spawn, node_
     advertised = {s["name"]: s for s in result["services"]}
     assert set(advertised) == {name for name, _ in live_view.VIEW_SERVICES}
     enable_schema = advertised["/pkm_controller/enable"]["requestSchemaName"]
-    assert enable_schema == "pkm_interfaces/srv/SetEnabled_Request"
+    assert enable_schema == "std_srvs/srv/SetBool_Request"
     calls = result["calls"]
     assert calls["/pkm_controller/enable"].get("response", {}).get("success") is True, calls
     halt = calls["/pkm_controller/halt"].get("response", {})

@@ -3,7 +3,7 @@
 // @foxglove/rosmsg and its CDR messages decoded with @foxglove/rosmsg2-serialization.
 //
 //   node client.mjs --url ws://127.0.0.1:8765 [--topics /joint_states,/pkm/margins/measured]
-//        [--count 5] [--timeout 20] [--call '/pkm_controller/enable={"enable":true}'] [--parameters]
+//        [--count 5] [--timeout 20] [--call '/pkm_controller/enable={"data":true}'] [--parameters]
 //        [--set '/pkm_controller.command_timeout_s=2.0'] [--stream [--decode-all]]
 //
 // Subscribes to every advertised channel (or those of --topics), waits until each of --topics has

@@ -85,11 +85,11 @@ class ViewService:
 
 
 VIEW_SERVICES: tuple[tuple[str, str], ...] = (
-    topics.CONTROLLER_HALT, topics.CONTROLLER_RESET_FAULTS, topics.CONTROLLER_ENABLE,
-    topics.PLANT_RESET_FAULTS,
+    topics.CONTROLLER_HALT, topics.CONTROLLER_RESUME, topics.CONTROLLER_RESET_FAULTS,
+    topics.CONTROLLER_ENABLE, topics.PLANT_RESET_FAULTS,
 )
-"""(name, type) of the services the live view offers: halt, reset and enable of the controller,
-reset of the plant."""
+"""(name, type) of the services the live view offers (std_srvs types): halt, resume, reset and
+enable of the controller, reset of the plant."""
 
 
 def service_table(services: Iterable[tuple[str, str]] = VIEW_SERVICES,

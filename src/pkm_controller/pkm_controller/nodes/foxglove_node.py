@@ -13,7 +13,7 @@ raw) and hands the bytes to the SDK (`log`), no per-message work beyond that; th
 threads (Rust) do the WebSocket side, with a bounded queue per client (live_view.MESSAGE_BACKLOG,
 the oldest dropped when a client is slow).
 
-Services (Capability.Services): halt, reset_faults, enable of the controller and reset_faults of
+Services (Capability.Services): halt, resume, reset_faults, enable of the controller and reset_faults of
 the plant, under their ROS names, encoding "cdr", with the `.srv` request and response definitions
 as schemas; a call is deserialised, sent to the ROS service and its response serialised back (a
 failure, no ROS server, a timeout, comes back as the call's error message).
