@@ -17,7 +17,6 @@ The test decides from the header stamps they print.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
@@ -31,7 +30,7 @@ import pytest
 import netns
 from conftest import REPO_ROOT, ManagedProcess, wait_for
 from pkm_controller import parameters, topics
-from pkm_controller.cli.api.exit_codes import EXIT_TIMEOUT
+from pkm_controller.cli.api.exit_codes import EXIT_HALTED, EXIT_TIMEOUT
 from pkm_controller.controller_core import ControllerMode
 from pkm_controller.machine import load_machine
 
@@ -59,11 +58,6 @@ this 2-core host under other test runs (load average 25) start-up alone was meas
 
 # Goals inside the useful workspace (centre (0, 0), side 1.32 m turned by 45 degrees).
 GOALS = ((0.10, 0.05, 0.10), (-0.08, 0.10, -0.10), (0.0, 0.0, 0.0))
-
-
-def halts_latch() -> bool:
-    """True once the controller latches stale-input halts until `./pkm resume` (branch `stop`)."""
-    return importlib.util.find_spec("pkm_controller.cli.verb.resume") is not None
 
 
 class Hosts:
@@ -206,12 +200,11 @@ def reset(hosts: Hosts, only_if_faulted: bool = False) -> None:
 
 
 def recover(hosts: Hosts) -> None:
-    """What an operator does once the link is whole: reset the faults, and resume a latched halt
-    (`./pkm resume`, once halts latch; it may answer 1 when nothing is latched: a move decides)."""
+    """What an operator does once the link is whole: reset the faults and resume a latched halt
+    (`./pkm resume` may answer 1 when nothing is latched: the move that follows decides)."""
     reset(hosts)
-    if halts_latch():
-        code, out = hosts.pkm("controller", "resume")
-        assert code in (0, 1), out
+    code, out = hosts.pkm("controller", "resume")
+    assert code in (0, 1), out
 
 
 def test_moves_arrive_across_hosts_and_the_recorder_host_bags_them(hosts):
@@ -272,9 +265,10 @@ def test_impaired_plant_link_completes_or_holds_safely(hosts, kind, record_prope
         for goal in GOALS[:2]:
             code, out = hosts.move(goal, timeout_s=20)
             outcomes.append((code, out.strip().splitlines()[-1:] if out.strip() else out))
-            # Arrived (0), or not (1) with the status and the controller's reason printed.
-            assert code in (0, 1), out
-            if code == 1:  # no reset here: the next move is then refused as faulted, with the reason
+            # Arrived (0), or not (1 refused, 8 halted or faulted) with the status and the
+            # controller's reason printed.
+            assert code in (0, 1, EXIT_HALTED), out
+            if code != 0:  # no reset here: the next move is then refused as faulted, with the reason
                 assert any(word in out.lower() for word in ("fault", "halted", "refused")), out
                 assert out.rstrip().split(": ")[-1].strip(), out  # a reason after the status
         if kind == "slow":
@@ -302,14 +296,14 @@ def test_impaired_plant_link_completes_or_holds_safely(hosts, kind, record_prope
 
 
 def test_link_cut_holds_within_timeouts_and_does_not_resume_by_itself(hosts):
-    controller = parameters.CONTROLLER.defaults()
     plant = parameters.PLANT.defaults()
-    halt_bound_s = float(controller["feedback_timeout_s"]) + STARTUP_GRACE_S
+    machine = load_machine(None)  # the protective limits are the machine file's (safety:)
+    halt_bound_s = machine.safety.feedback_timeout_s + STARTUP_GRACE_S
     # The plant's command timeout, then a stop from full joint speed at the drives' deceleration.
-    limits = load_machine(None).joint_limits
+    limits = machine.joint_limits
     assert limits is not None
     stop_s = max(a.velocity / (a.acceleration * float(plant["drive_headroom"])) for a in limits.axes)
-    stop_bound_s = float(plant["command_timeout_s"]) + stop_s + STARTUP_GRACE_S
+    stop_bound_s = machine.safety.plant_command_timeout_s + stop_s + STARTUP_GRACE_S
 
     reset(hosts, only_if_faulted=True)
     # About 50 s from GOALS[-1] at 5 mm/s: the cut comes mid-move even when the observer that
@@ -358,8 +352,5 @@ def test_link_cut_holds_within_timeouts_and_does_not_resume_by_itself(hosts):
     code, out = hosts.move(GOALS[-1])
     assert code == 0 and "arrived" in out, out
 
-    if not held and not halts_latch():
-        pytest.xfail(f"before stale-input halts latch (branch `stop`), a halted move resumes when the "
-                     f"link comes back: {resumed:.3g} m of motion, last state {last}")
     assert resumed < ENCODER_S, f"moved {resumed:.3g} m by itself after the link came back"
     assert held, f"not held with a reason after the link came back: {last}"

@@ -53,3 +53,28 @@ def test_a_burst_of_setpoints_reaches_the_controller_and_the_bag(spawn, tmp_path
     recorded = sorted(m["header"]["stamp"]["sec"] * 10**9 + m["header"]["stamp"]["nanosec"]
                       for _, _, m in setpoints)
     assert recorded == sorted(conversions.time_to_ns(s) for s in stamps)
+
+
+def test_a_superseded_command_is_reported_to_its_sender_with_the_reason(spawn, tmp_path):
+    """Issue 9: a client whose command another client replaced ended after its timeout with an
+    empty reason (`no arrival within the timeout ()`)."""
+    up = spawn([*UP, "--no-record"], timeout_s=180, name="up_superseded")
+    assert wait_for(lambda: "machine up" in up.output() or not up.running(), 60.0), up.output()
+    ws = load_machine(None).workspace
+    with MachineClient("first_client", streams=("state",)) as first, \
+            MachineClient("second_client", streams=("state",)) as second:
+        assert first.wait_ready(30.0, keys=("state",)) and second.wait_ready(30.0, keys=("state",))
+        slow = first.send_setpoint(ws.center[0] + 0.3 * ws.side, ws.center[1], 0.0, feed=0.01)
+        assert first.wait_for(lambda: conversions.same_stamp(first.get("state").last_command_stamp,
+                                                             slow), 10.0)
+        later = second.send_setpoint(ws.center[0], ws.center[1] + 0.05 * ws.side, 0.0, feed=0.05)
+        result = first.wait_result(slow, timeout_s=20.0)
+        assert result.outcome == "superseded", result
+        assert result.reason.startswith("superseded by a later command")
+        assert second.wait_result(later, timeout_s=30.0).outcome == "arrived"
+        # A command the controller never names ends with a reason too, not an empty one.
+        from builtin_interfaces.msg import Time
+        never = first.wait_result(Time(sec=1, nanosec=0), timeout_s=1.0)
+        assert never.outcome in ("superseded", "timeout") and never.reason
+    up.send_signal(signal.SIGINT)
+    up.popen.wait(60)

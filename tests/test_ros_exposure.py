@@ -51,7 +51,7 @@ def test_the_documented_variables_reach_every_node(spawn, tmp_path):
     assert wait_for(lambda: "machine up" in up.output() or not up.running(), 120.0), up.output()
     assert "discovery: LOCALHOST (this host only), static peers 127.0.0.1" in up.output()
     pids = _pids(up.output())
-    assert set(pids) == {"controller", "watchdog", "plant", "aggregator"}, up.output()
+    assert set(pids) == {"controller", "watchdog", "plant", "aggregator", "scene"}, up.output()
     for name, pid in pids.items():
         environ = _environ(pid)
         assert {key: environ.get(key) for key in documented} == documented, name

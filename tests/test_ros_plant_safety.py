@@ -33,9 +33,23 @@ PERIOD_S = 0.002  # the machine's loop period (500 Hz)
 ENCODER_M = 1e-6
 
 
+CONTROLLER_FOLLOWING_ERROR_M = 0.005
+"""The controller's following-error bound on this module's machine (its machine file's safety:
+read-only at run time): 5 mm, so that a stuck axis faults the controller within ~25 ms at speed,
+long before the plant's own 30 mm bound."""
+
+
 @pytest.fixture(scope="module")
 def machine(tmp_path_factory):
-    procs = start_machine(tmp_path_factory.mktemp("machine"))
+    from dataclasses import replace
+
+    from pkm_controller.machine import dump_machine
+    log_dir = tmp_path_factory.mktemp("machine")
+    default = load_machine(None)
+    strict = log_dir / "strict_following_error.yaml"
+    strict.write_text(dump_machine(replace(
+        default, safety=replace(default.safety, following_error_limit=CONTROLLER_FOLLOWING_ERROR_M))))
+    procs = start_machine(log_dir, params={"controller": [f"machine_file:={strict}"]})
     client = MachineClient("test_plant_safety")
     try:
         assert client.wait_ready(90.0), "machine did not come up: " + " | ".join(
@@ -126,7 +140,7 @@ def test_after_a_controller_following_error_fault_the_axes_stop_within_the_stopp
         machine, geometry):
     """The issue's failure: after a following-error fault of the controller the axes ran on
     68-140 mm through commands queued in the plant, then the plant faulted too. Here rho1 is
-    stuck and the controller's following-error bound is 2 mm (the plant's stays 30 mm), so the
+    stuck and the controller's following-error bound is 5 mm (the plant's stays 30 mm), so the
     controller faults first during a fast move; the other axes must stop within
     v^2 / (2 a) + v * period of where they were when the plant learnt of it, and the plant must
     not fault."""
@@ -136,9 +150,8 @@ def test_after_a_controller_following_error_fault_the_axes_stop_within_the_stopp
     try:
         start = client.move(centre[0] - 0.3, centre[1] - 0.2, 0.0, feed=0.2, timeout_s=60.0)
         assert start.outcome == "arrived", start
-        assert client.set_parameters("pkm_controller", {"following_error_limit": 0.002})[0].successful
         # A long fast move; at full speed rho1 sticks (fault injection), so that the controller's
-        # following error passes its 2 mm bound within a few periods, at speed.
+        # following error passes its 5 mm bound within a few periods, at speed.
         t_send = time.monotonic()
         client.send_setpoint(centre[0] + 0.4, centre[1] + 0.3, 0.0, feed=0.2)
         assert client.wait_for(lambda: max(abs(v) for v in client.get("joints").velocity) > 0.1, 30.0)
@@ -169,7 +182,6 @@ def test_after_a_controller_following_error_fault_the_axes_stop_within_the_stopp
         assert max(abs(v) for v in at_fault.velocity[1:]) > 0.05  # it was a fast move
     finally:
         client.set_parameters("pkm_plant", {"stuck_axis": -1})
-        client.set_parameters("pkm_controller", {"following_error_limit": 0.05})
         plant, controller = client.reset_faults()
     assert plant.success, plant.message
     assert controller.success, controller.message

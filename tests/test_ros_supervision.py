@@ -47,7 +47,9 @@ def _machine_up(proc) -> bool:
 def test_a_second_up_is_refused_and_the_first_machine_still_moves(spawn):
     first = spawn([*UP, "--no-record"], timeout_s=240, name="up-first")
     assert _machine_up(first), first.output()
-    second = spawn([*UP, "--no-record"], timeout_s=90, name="up-second")
+    # A longer look at the graph than the default 1.5 s: the participants' first announcements can
+    # be missed, and the next come seconds later (the limit the README states).
+    second = spawn([*UP, "--no-record", "--discovery-wait", "4"], timeout_s=90, name="up-second")
     assert wait_for(lambda: not second.running(), 75.0), second.output()
     out = second.output()
     assert second.popen.returncode == EXIT_MACHINE_UP, out
@@ -55,10 +57,13 @@ def test_a_second_up_is_refused_and_the_first_machine_still_moves(spawn):
     assert any(f"node {name} is up" in out for name in ("pkm_controller", "pkm_watchdog", "pkm_plant")), out
     assert "started " not in out, out  # refused before any node was started
     # A partial machine of the roles that are up is refused too; the first is still whole.
-    plant_again = spawn([*UP, "--only", "plant"], timeout_s=90, name="up-plant-again")
+    plant_again = spawn([*UP, "--only", "plant", "--discovery-wait", "4"], timeout_s=90,
+                        name="up-plant-again")
     assert wait_for(lambda: not plant_again.running(), 75.0), plant_again.output()
     assert plant_again.popen.returncode == EXIT_MACHINE_UP, plant_again.output()
-    assert "plant: node pkm_plant is up" in plant_again.output()
+    # The evidence: the node by name, or its publisher on /joint_states (whichever was discovered).
+    assert re.search(r"plant: (node pkm_plant is up|pkm_plant publishes /joint_states)",
+                     plant_again.output()), plant_again.output()
     assert first.running(), first.output()
     ws = load_machine(None).workspace
     with MachineClient("second_up_test_client") as client:

@@ -26,7 +26,8 @@ from pkm_controller.safety import CommandStatus
 @dataclass(frozen=True)
 class MoveResult:
     """Outcome of one command: outcome is "arrived", "refused", "halted" (a latched halt, or the
-    watchdog's halt near the band), "fault" or "timeout"."""
+    watchdog's halt near the band), "fault", "superseded" (a later command, from this or another
+    client, replaced it) or "timeout". reason is never empty."""
 
     outcome: str
     status: int
@@ -240,13 +241,20 @@ class MachineClient:
         sent_ns = conversions.time_to_ns(stamp)
         halted_since: float | None = None
         state = None
+        seen = False  # a state has named this command
         while time.monotonic() - t0 < timeout_s:
             state = self.get("state")
             elapsed = time.monotonic() - t0
             stopped = self.stopped(sent_ns)
             if stopped is not None:
                 return dataclasses.replace(stopped, elapsed_s=elapsed)
+            if state is not None and conversions.time_to_ns(state.last_command_stamp) > sent_ns:
+                later_s = (conversions.time_to_ns(state.last_command_stamp) - sent_ns) * 1e-9
+                return MoveResult("superseded", state.status,
+                                  f"superseded by a later command (stamped {later_s:.3f} s after this "
+                                  "one, from this or another client) before it arrived", state, elapsed)
             if state is not None and conversions.same_stamp(state.last_command_stamp, stamp):
+                seen = True
                 if state.status == CommandStatus.FAULT:
                     return MoveResult("fault", state.status, state.reason, state, elapsed)
                 if state.status == CommandStatus.REFUSED_HALTED:
@@ -262,9 +270,16 @@ class MachineClient:
                     if state.arrived:
                         return MoveResult("arrived", state.status, state.reason, state, elapsed)
             time.sleep(0.005)
-        return MoveResult("timeout", -1 if state is None else state.status,
-                          "no answer from the controller" if state is None else state.reason,
-                          state, time.monotonic() - t0)
+        if state is None:
+            reason = "no answer from the controller (no controller state)"
+        elif not seen:
+            reason = ("the controller never reported this command (its state names the command "
+                      f"stamped {conversions.time_to_ns(state.last_command_stamp) * 1e-9:.3f} s)")
+        else:
+            reason = state.reason or (f"not arrived: mode {ControllerMode.label_of(state.mode)}, "
+                                      f"status {CommandStatus.label_of(state.status)}")
+        return MoveResult("timeout", -1 if state is None else state.status, reason, state,
+                          time.monotonic() - t0)
 
     def move(self, x: float, y: float, beta: float, *, feed: float = 0.0,
              timeout_s: float = 30.0) -> MoveResult:
