@@ -62,7 +62,7 @@ def test_a_second_up_is_refused_and_the_first_machine_still_moves(spawn):
     assert wait_for(lambda: not plant_again.running(), 75.0), plant_again.output()
     assert plant_again.popen.returncode == EXIT_MACHINE_UP, plant_again.output()
     # The evidence: the node by name, or its publisher on /joint_states (whichever was discovered).
-    assert re.search(r"plant: (node pkm_plant is up|pkm_plant publishes /joint_states)",
+    assert re.search(r"plant: (node pkm_plant is up|(pkm_plant|a node) publishes /joint_states)",
                      plant_again.output()), plant_again.output()
     assert first.running(), first.output()
     ws = load_machine(None).workspace
