@@ -82,6 +82,12 @@ class ManagedProcess:
         return self.log_path.read_text(errors="replace")
 
 
+FAST_DISCOVERY = ["--discovery-wait", "0.5"]
+"""`./pkm up` arguments of the tests: each run has a DDS domain of its own, so there is no other
+machine to find, and 0.5 s instead of the default 3.5 s look at the graph keeps ~20 starts from
+costing a minute. The tests of that look (test_ros_supervision.py) give their own, longer one."""
+
+
 @pytest.fixture
 def spawn(tmp_path: Path) -> Iterator:
     """Start processes that are always stopped at teardown: spawn(argv, timeout_s=60)."""

@@ -7,8 +7,9 @@ Reusable by other test modules (e.g. the recorder's): `start_machine(...)` retur
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from conftest import REPO_ROOT, ManagedProcess, python_module
@@ -38,6 +39,26 @@ def start_machine(log_dir: Path, nodes: Sequence[str] = ("plant", "controller", 
 def stop_machine(procs: dict[str, ManagedProcess]) -> None:
     for proc in procs.values():
         proc.stop()
+
+
+@contextlib.contextmanager
+def machine_and_client(log_dir: Path, client_name: str, *, streams: Sequence[str] = MachineClient.ALL_STREAMS,
+                       params: dict[str, Sequence[str]] | None = None, services: Sequence[str] = (),
+                       ready_timeout_s: float = 30.0
+                       ) -> Iterator[tuple[dict[str, ManagedProcess], MachineClient]]:
+    """The machine's nodes in their own processes and a client that has seen them (its services
+    discovered once while the machine starts); both stopped at the end, whatever happens."""
+    procs = start_machine(log_dir, params=params)
+    client = MachineClient(client_name, streams=streams)
+    for service in services:
+        client.prepare_service(service)
+    try:
+        assert client.wait_ready(ready_timeout_s), "machine did not come up: " + " | ".join(
+            p.output()[-400:] for p in procs.values())
+        yield procs, client
+    finally:
+        client.close()
+        stop_machine(procs)
 
 
 def joints_now(client: MachineClient) -> tuple[float, float, float]:

@@ -28,7 +28,7 @@ from pathlib import Path
 import pytest
 
 import netns
-from conftest import REPO_ROOT, ManagedProcess, wait_for
+from conftest import FAST_DISCOVERY, REPO_ROOT, ManagedProcess, wait_for
 from pkm_controller import parameters, topics
 from pkm_controller.cli.api.exit_codes import EXIT_HALTED, EXIT_TIMEOUT
 from pkm_controller.controller_core import ControllerMode
@@ -166,8 +166,9 @@ def hosts(tmp_path_factory) -> Iterator[Hosts]:
     made = Hosts(lab, tmp_path_factory.mktemp("netns"))
     try:
         lab.create()
-        ups = [made.start("plant", [PKM, "up", "--only", "plant"], "plant"),
-               made.start("controller", [PKM, "up", "--only", "controller", "watchdog"], "controller")]
+        ups = [made.start("plant", [PKM, "up", *FAST_DISCOVERY, "--only", "plant"], "plant"),
+               made.start("controller", [PKM, "up", *FAST_DISCOVERY, "--only", "controller", "watchdog"],
+                          "controller")]
         made.observers["plant"] = made.start("plant", [sys.executable, OBSERVER, "--streams", "joints"],
                                              "observer-plant")
         made.observers["controller"] = made.start(

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from conftest import wait_for
+from conftest import FAST_DISCOVERY, wait_for
 from pkm_controller import conversions, topics
 from pkm_controller.machine import load_machine
 from ros_client import MachineClient
@@ -16,7 +16,7 @@ from test_recorder_support import decode_bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up"]
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", *FAST_DISCOVERY]
 BURST = 10_000  # the burst: 7 577 and 8 740 of 10 000 were recorded before
 
 
@@ -34,13 +34,13 @@ def test_a_burst_of_setpoints_reaches_the_controller_and_the_bag(spawn, tmp_path
     centre = load_machine(None).workspace.center
     with MachineClient("burst_client", streams=("state",)) as client:
         assert client.wait_ready(30.0, keys=("state",))
-        # The recorder too has matched: the client waits for every subscriber the graph knows of.
-        assert client.node.count_subscribers(topics.TOOL_SETPOINT.name) >= 2
+        # The recorder too subscribes (the client then waits for every subscriber the graph knows of).
+        assert client.wait_for(lambda: client.node.count_subscribers(topics.TOOL_SETPOINT.name) >= 2, 30.0)
         stamps = [client.send_setpoint(centre[0] + 1e-6 * (i % 100), centre[1], 0.0, feed=0.05)
                   for i in range(BURST)]
         assert len({conversions.time_to_ns(s) for s in stamps}) == BURST  # each one distinct
         assert client.wait_for(lambda: client.get("state") is not None and conversions.same_stamp(
-            client.get("state").last_command_stamp, stamps[-1]), 60.0)
+            client.get("state").last_command_stamp, stamps[-1]), 60.0), (client.get("state"), stamps[-1])
         # The controller counted every command it was handed (diagnostics at 1 Hz).
         command_status = f"{topics.CONTROLLER_NODE}: command"
         assert client.wait_for(lambda: _diagnostic_value(client, command_status, "commands received [-]")
@@ -70,11 +70,11 @@ def test_a_superseded_command_is_reported_to_its_sender_with_the_reason(spawn, t
         later = second.send_setpoint(ws.center[0], ws.center[1] + 0.05 * ws.side, 0.0, feed=0.05)
         result = first.wait_result(slow, timeout_s=20.0)
         assert result.outcome == "superseded", result
-        assert result.reason.startswith("superseded by a later command")
+        assert result.reason.startswith("superseded by another command")
         assert second.wait_result(later, timeout_s=30.0).outcome == "arrived"
         # A command the controller never names ends with a reason too, not an empty one.
         from builtin_interfaces.msg import Time
         never = first.wait_result(Time(sec=1, nanosec=0), timeout_s=1.0)
-        assert never.outcome in ("superseded", "timeout") and never.reason
+        assert never.outcome == "timeout" and never.reason.startswith("the controller never reported")
     up.send_signal(signal.SIGINT)
     up.popen.wait(60)

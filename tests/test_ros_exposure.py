@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 
-from conftest import wait_for
+from conftest import FAST_DISCOVERY, wait_for
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up",
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", *FAST_DISCOVERY,
       "--no-record", "--realtime-priority", "0", "--ready-timeout", "90"]
 SECURITY_FILES = ("identity_ca.cert.pem", "cert.pem", "key.pem", "permissions_ca.cert.pem",
                   "governance.p7s", "permissions.p7s")

@@ -18,7 +18,7 @@ import sys
 
 import pytest
 
-from conftest import REPO_ROOT, wait_for
+from conftest import FAST_DISCOVERY, REPO_ROOT, wait_for
 from pkm_controller import live_view, topics
 from pkm_controller.bag import schemas
 from pkm_controller.kinematics import JOINT_NAMES
@@ -26,7 +26,7 @@ from pkm_controller.kinematics import JOINT_NAMES
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 CLIENT_DIR = REPO_ROOT / "tests" / "foxglove_client"
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up"]
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", *FAST_DISCOVERY]
 VIEW = [sys.executable, "-m", "pkm_controller.cli.main", "view"]
 MACHINE_UP_S = 90.0  # a loaded 2-core machine (several test runs at once) takes this long at worst
 

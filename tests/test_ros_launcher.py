@@ -15,13 +15,13 @@ from pathlib import Path
 
 import pytest
 
-from conftest import wait_for
+from conftest import FAST_DISCOVERY, wait_for
 from pkm_controller.machine import load_machine
 from ros_client import MachineClient
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up"]
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", *FAST_DISCOVERY]
 
 
 def _pids(output: str) -> dict[str, int]:

@@ -16,21 +16,14 @@ from pkm_controller import conversions
 from pkm_controller.controller_core import ControllerMode
 from pkm_controller.machine import load_machine
 from pkm_controller.safety import CommandStatus
-from ros_client import MachineClient, max_joint_motion, now_ns, start_machine, stop_machine, wait_settled
+from ros_client import machine_and_client, max_joint_motion, now_ns, wait_settled
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 @pytest.fixture(scope="module")
 def machine(tmp_path_factory):
-    procs = start_machine(tmp_path_factory.mktemp("machine"))
-    client = MachineClient("test_client")
-    try:
-        assert client.wait_ready(30.0), "machine did not come up: " + " | ".join(
-            p.output()[-400:] for p in procs.values())
-        yield procs, client
-    finally:
-        client.close()
-        stop_machine(procs)
+    with machine_and_client(tmp_path_factory.mktemp("machine"), "test_client") as running:
+        yield running
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ from conftest import REPO_ROOT, ManagedProcess
 from pkm_controller import conversions
 from pkm_controller.controller_core import ControllerMode
 from pkm_controller.machine import load_machine
-from ros_client import MachineClient, max_joint_motion, now_ns, start_machine, stop_machine, wait_settled
+from ros_client import MachineClient, machine_and_client, max_joint_motion, now_ns, wait_settled
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -49,15 +49,9 @@ def machine(tmp_path_factory):
     strict = log_dir / "strict_following_error.yaml"
     strict.write_text(dump_machine(replace(
         default, safety=replace(default.safety, following_error_limit=CONTROLLER_FOLLOWING_ERROR_M))))
-    procs = start_machine(log_dir, params={"controller": [f"machine_file:={strict}"]})
-    client = MachineClient("test_plant_safety")
-    try:
-        assert client.wait_ready(90.0), "machine did not come up: " + " | ".join(
-            p.output()[-400:] for p in procs.values())
-        yield procs, client
-    finally:
-        client.close()
-        stop_machine(procs)
+    with machine_and_client(log_dir, "test_plant_safety", ready_timeout_s=90.0,
+                            params={"controller": [f"machine_file:={strict}"]}) as running:
+        yield running
 
 
 @pytest.fixture(scope="module")

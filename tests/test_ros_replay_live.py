@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from conftest import python_module, wait_for
+from conftest import FAST_DISCOVERY, python_module, wait_for
 from pkm_controller import topics
 from pkm_controller.cli.api.exit_codes import EXIT_MACHINE_UP
 from ros_client import MachineClient, max_joint_motion, now_ns
@@ -19,7 +19,7 @@ from test_replay import reference_bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up",
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", *FAST_DISCOVERY,
       "--no-record", "--realtime-priority", "0", "--ready-timeout", "90"]
 
 
@@ -29,8 +29,9 @@ def test_replay_onto_a_live_machine_plays_only_the_commands(spawn):
     bag = reference_bag()
     with MachineClient("replay_live_client", streams=("state", "joints")) as client:
         assert client.wait_ready(15.0)
-        # Refused: a plant stream, and the joint commands the bag also holds, without the flag.
-        for topic in (topics.JOINT_STATES.name, topics.JOINT_COMMANDS.name):
+        # Refused without the flag: the joint commands and the watchdog's margins the bag holds
+        # (a topic the bag does not hold is an input error before that, exit 4).
+        for topic in (topics.JOINT_COMMANDS.name, topics.MARGINS_COMMANDED.name):
             refused = spawn(python_module("pkm_controller.cli.main", "replay", str(bag), "--topics", topic),
                             timeout_s=60, name="replay-refused")
             assert wait_for(lambda p=refused: not p.running(), 45.0), refused.output()

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import wait_for
+from conftest import FAST_DISCOVERY, wait_for
 from pkm_controller import conversions, scene, topics
 from pkm_controller.machine import load_machine
 from ros_client import MachineClient
@@ -21,7 +21,7 @@ from test_recorder_support import decode_bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up"]
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", *FAST_DISCOVERY]
 
 
 class SceneListener:

@@ -20,7 +20,7 @@ from pkm_controller.cli.api.exit_codes import EXIT_HALTED, EXIT_INTERRUPTED
 from pkm_controller.controller_core import ControllerMode
 from pkm_controller.machine import load_machine
 from pkm_controller.safety import CommandStatus
-from ros_client import MachineClient, max_joint_motion, now_ns, start_machine, stop_machine, wait_settled
+from ros_client import MachineClient, machine_and_client, max_joint_motion, now_ns, wait_settled
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -32,18 +32,11 @@ def geometry():
 
 @pytest.fixture(scope="module")
 def machine(tmp_path_factory):
-    procs = start_machine(tmp_path_factory.mktemp("stop_machine"))
-    client = MachineClient("test_stop_client", streams=("state", "joints"))
-    for service in (topics.CONTROLLER_HALT, topics.CONTROLLER_RESUME, topics.CONTROLLER_RESET_FAULTS,
-                    topics.PLANT_RESET_FAULTS):
-        client.prepare_service(service[0])  # discovered once, while the machine starts
-    try:
-        assert client.wait_ready(30.0), "machine did not come up: " + " | ".join(
-            p.output()[-400:] for p in procs.values())
-        yield procs, client
-    finally:
-        client.close()
-        stop_machine(procs)
+    services = [service[0] for service in (topics.CONTROLLER_HALT, topics.CONTROLLER_RESUME,
+                                           topics.CONTROLLER_RESET_FAULTS, topics.PLANT_RESET_FAULTS)]
+    with machine_and_client(tmp_path_factory.mktemp("stop_machine"), "test_stop_client",
+                            streams=("state", "joints"), services=services) as running:
+        yield running
 
 
 def _inside(geometry, fu: float, fv: float) -> tuple[float, float]:

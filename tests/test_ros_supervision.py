@@ -15,7 +15,7 @@ import time
 
 import pytest
 
-from conftest import wait_for
+from conftest import FAST_DISCOVERY, wait_for
 from pkm_controller.cli.api.exit_codes import EXIT_MACHINE_UP, EXIT_NODE_SILENT
 from pkm_controller.machine import load_machine
 from ros_client import MachineClient
@@ -24,7 +24,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 # Without SCHED_FIFO: what is tested does not need it, and on a shared 2-core host real-time
 # loops of several machines leave normal processes (the launcher, the test) starved.
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up",
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", *FAST_DISCOVERY,
       "--realtime-priority", "0", "--ready-timeout", "90"]
 
 
@@ -47,7 +47,7 @@ def _machine_up(proc) -> bool:
 def test_a_second_up_is_refused_and_the_first_machine_still_moves(spawn):
     first = spawn([*UP, "--no-record"], timeout_s=240, name="up-first")
     assert _machine_up(first), first.output()
-    # A longer look at the graph than the default 1.5 s: the participants' first announcements can
+    # The default look at the graph (3.5 s) or longer, not the tests' 0.5 s: the first announcements can
     # be missed, and the next come seconds later (the limit the README states).
     second = spawn([*UP, "--no-record", "--discovery-wait", "4"], timeout_s=90, name="up-second")
     assert wait_for(lambda: not second.running(), 75.0), second.output()

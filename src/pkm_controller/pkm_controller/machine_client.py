@@ -248,11 +248,12 @@ class MachineClient:
             stopped = self.stopped(sent_ns)
             if stopped is not None:
                 return dataclasses.replace(stopped, elapsed_s=elapsed)
-            if state is not None and conversions.time_to_ns(state.last_command_stamp) > sent_ns:
-                later_s = (conversions.time_to_ns(state.last_command_stamp) - sent_ns) * 1e-9
+            if seen and state is not None and not conversions.same_stamp(state.last_command_stamp, stamp):
+                # The controller took this command, then another: it replaced this one.
+                other_s = conversions.time_to_ns(state.last_command_stamp) * 1e-9
                 return MoveResult("superseded", state.status,
-                                  f"superseded by a later command (stamped {later_s:.3f} s after this "
-                                  "one, from this or another client) before it arrived", state, elapsed)
+                                  f"superseded by another command (stamped {other_s:.3f} s, from this or "
+                                  "another client) before it arrived", state, elapsed)
             if state is not None and conversions.same_stamp(state.last_command_stamp, stamp):
                 seen = True
                 if state.status == CommandStatus.FAULT:

@@ -415,9 +415,10 @@ VIEWER = ParameterTable(topics.VIEWER_NODE, (
 """pkm_foxglove (nodes/foxglove_node.py; no YAML file: `./pkm up --foxglove` and `./pkm view` pass -p)."""
 
 LAUNCHER = ParameterTable("pkm_launcher", (
-    ParameterSpec("discovery_wait_s", 1.5,
+    ParameterSpec("discovery_wait_s", 3.5,
                   "how long `./pkm up` and `./pkm replay` watch the ROS graph for a machine already "
-                  "up before starting, s (discovery on one host takes ~0.1-1 s)",
+                  "up before starting, s (measured on one host: 0.1 s, or 2.6-3.3 s when the first "
+                  "discovery announcements are missed and the next periodic ones come)",
                   within(0.2, 10.0, "s")),
     ParameterSpec("silence_timeout_s", 3.0,
                   "a node whose diagnostics (1 Hz heartbeat) are not seen for this long is reported "

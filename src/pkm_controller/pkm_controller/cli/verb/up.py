@@ -54,7 +54,7 @@ class UpVerb(Verb):
                                  "(default: silence_timeout_s of parameters.LAUNCHER, 3 s)")
         parser.add_argument("--discovery-wait", type=float, default=None, metavar="S",
                             help="watch the ROS graph S seconds for a machine already up before starting "
-                                 "(default: discovery_wait_s of parameters.LAUNCHER, 1.5 s)")
+                                 "(default: discovery_wait_s of parameters.LAUNCHER, 3.5 s)")
 
     def main(self, args: argparse.Namespace) -> int:
         from pkm_controller.launcher import Launcher, LaunchOptions
