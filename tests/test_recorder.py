@@ -59,19 +59,19 @@ def assert_bag_holds_what_was_sent(bag: Path, sent: dict[str, list[list[int]]]) 
 
 
 @pytest.mark.slow
-def test_no_message_lost_over_30_s_at_control_rate(spawn, tmp_path):
+def test_no_message_lost_over_12_s_at_control_rate(spawn, tmp_path):
     """Per-topic counts and contents equal what the publisher sent, at the machine's rates
     (joint states at 1 kHz, five streams at 500 Hz, setpoints at 50 Hz, trajectories and
-    diagnostics at 10 Hz, logs) for 30 s."""
+    diagnostics at 10 Hz, logs) for 12 s (longer: bench/bench_recorder.py --loss-seconds)."""
     bag = tmp_path / "run.mcap"
     recorder = start_recorder(spawn, bag)
-    publisher = start_publisher(spawn, tmp_path / "sent.json", rate=1000, duration=30)
+    publisher = start_publisher(spawn, tmp_path / "sent.json", rate=1000, duration=12)
     assert wait_exit(publisher, 120) == 0, publisher.output()
     time.sleep(1.0)  # the last samples are in flight or in the reader queues
     assert recorder.stop() == 0, recorder.output()
     sent = json.loads((tmp_path / "sent.json").read_text())
     counts = assert_bag_holds_what_was_sent(bag, sent)
-    assert counts["/joint_states"] == 30_000
+    assert counts["/joint_states"] == 12_000
 
     from mcap.reader import make_reader
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import REPO_ROOT, python_module, wait_for
+from conftest import FAST_DISCOVERY, REPO_ROOT, python_module, wait_for
 from pkm_controller.bag.reader import read_bag
 from test_recorder_support import decode_bag
 
@@ -76,8 +76,8 @@ def record_replay(spawn, tmp_path: Path, name: str, *replay_args: str, record_to
                                    "-p", f"output_path:={out}", "-p", f"topics:={record_topics}"),
                      timeout_s=timeout_s + 30, name="recorder")
     assert wait_for(lambda: "recording to" in recorder.output(), 20), recorder.output()
-    player = spawn(python_module("pkm_controller.cli.main", "replay", *replay_args), timeout_s=timeout_s,
-                   name="player")
+    player = spawn(python_module("pkm_controller.cli.main", "replay", *FAST_DISCOVERY, *replay_args),
+                   timeout_s=timeout_s, name="player")
     assert wait_for(lambda: not player.running(), timeout_s), player.output()
     assert player.popen.returncode == 0, player.output()
     time.sleep(0.7)
@@ -165,12 +165,12 @@ def test_replaying_the_setpoints_into_a_live_machine_re_runs_the_part(spawn, tmp
 
     bag = reference_bag()
     new_bag = tmp_path / "rerun.mcap"
-    machine = spawn(python_module("pkm_controller.cli.main", "up", "--bag", str(new_bag),
+    machine = spawn(python_module("pkm_controller.cli.main", "up", *FAST_DISCOVERY, "--bag", str(new_bag),
                                   "--run-name", "rerun"), timeout_s=120, name="machine")
     assert wait_for(lambda: "machine up" in machine.output(), 60), machine.output()
     # Two subscribers before playing: the controller and the machine's recorder (discovery of
     # the player by each is independent, and a volatile sample sent before a match is lost).
-    player = spawn(python_module("pkm_controller.cli.main", "replay", str(bag),
+    player = spawn(python_module("pkm_controller.cli.main", "replay", str(bag), *FAST_DISCOVERY,
                                  "--topics", "/pkm/tool_setpoint", "--min-subscribers", "2",
                                  "--wait-subscribers", "20"), timeout_s=90, name="player")
     assert wait_for(lambda: not player.running(), 80), player.output()

@@ -72,10 +72,15 @@ def _cli(tmp_path, name: str, *args: str) -> ManagedProcess:
                           log_path=tmp_path / f"{name}.log")
 
 
-def _moving(client: MachineClient, timeout_s: float = 90.0) -> bool:
-    """True once an axis moves (a CLI process may take tens of seconds to start on a busy host)."""
-    return client.wait_for(lambda: client.get("joints") is not None
-                           and max(abs(v) for v in client.get("joints").velocity) > 5e-4, timeout_s)
+def _moving(client: MachineClient, timeout_s: float = 90.0, goal: tuple[float, float] | None = None) -> bool:
+    """True once an axis moves (a CLI process may take tens of seconds to start on a busy host),
+    toward `goal` (x, y) when given: the settling of an earlier move must not count."""
+    def moving() -> bool:
+        joints, state = client.get("joints"), client.get("state")
+        if joints is None or state is None or max(abs(v) for v in joints.velocity) <= 5e-4:
+            return False
+        return goal is None or math.dist(state.goal_tool[:2], goal) < 1e-6
+    return client.wait_for(moving, timeout_s)
 
 
 def _assert_latched_and_still(client: MachineClient, words: str) -> None:
@@ -139,7 +144,7 @@ def test_ctrl_c_on_move_or_run_halts_the_motion_it_started(at_centre, geometry, 
         program.write_text(f"G21 G90 F600\nG1 X{x * 1e3:.3f} Y{y * 1e3:.3f} B0\n")  # 10 mm/s
         proc = _cli(tmp_path, verb, "run", str(program), "--timeout", "100")
     try:
-        assert _moving(client), proc.output()
+        assert _moving(client, goal=(x, y)), proc.output()
         proc.send_signal(sig)
         code = proc.popen.wait(40)
         assert code == EXIT_INTERRUPTED, proc.output()

@@ -108,7 +108,9 @@ def test_a_frozen_node_is_named_and_the_machine_stopped(spawn, frozen):
 
 
 def test_repeated_clean_stops_all_exit_0_without_a_traceback(spawn):
-    for attempt in range(5):
+    # Three whole machines; the shutdown race itself is reproduced node by node in
+    # test_node_shutdown.py (it failed 2 of 3 stops before the fix).
+    for attempt in range(3):
         up = spawn([*UP, "--no-record"], timeout_s=150, name=f"up-clean-{attempt}")
         assert _machine_up(up), up.output()
         time.sleep(0.5)  # the loops are running at the signal

@@ -43,6 +43,9 @@ class ReplayVerb(Verb):
         parser.add_argument("--onto-live-machine", action="store_true",
                             help="with a machine up, also play the non-command topics named by --topics "
                                  "(by default only the command topics go onto a live machine)")
+        parser.add_argument("--discovery-wait", type=float, default=None, metavar="S",
+                            help="watch the ROS graph S seconds for a live machine before playing "
+                                 "(default: discovery_wait_s of parameters.LAUNCHER, 3.5 s)")
         parser.add_argument("--min-subscribers", type=int, default=1, metavar="N",
                             help="subscribers each topic needs before playing (2: a node and a recorder)")
 
@@ -59,7 +62,8 @@ class ReplayVerb(Verb):
         from pkm_controller.nodes import player_node
 
         remaps = player_node.parse_remaps(args.remap)  # fail early on a malformed remap
-        selected = live_machine_selection(bag, list(args.topics), remaps, args.onto_live_machine)
+        selected = live_machine_selection(bag, list(args.topics), remaps, args.onto_live_machine,
+                                          args.discovery_wait)
         params = ["-p", f"bag:={bag.resolve()}", "-p", f"rate:={float(args.rate)}",
                   "-p", f"start_offset_s:={float(args.start_offset)}",
                   "-p", f"loop:={'true' if args.loop else 'false'}", "-p", f"restamp:={args.restamp}",
@@ -73,7 +77,8 @@ class ReplayVerb(Verb):
         return player_node.main(["pkm_replay", "--ros-args", *params], raise_errors=True)
 
 
-def live_machine_selection(bag: Path, named: list[str], remaps: dict[str, str], confirmed: bool) -> list[str]:
+def live_machine_selection(bag: Path, named: list[str], remaps: dict[str, str], confirmed: bool,
+                           discovery_wait_s: float | None = None) -> list[str]:
     """The topics to play: `named` (empty = all) when no machine is up; with one up, the command
     topics of the bag by default, and non-command topics (after remapping) only when named and
     confirmed. MachineUpError when refused, InputError when the bag has nothing to play."""
@@ -81,7 +86,7 @@ def live_machine_selection(bag: Path, named: list[str], remaps: dict[str, str], 
     from pkm_controller.bag.info import bag_info
     from pkm_controller.machine_probe import MachineProbe
 
-    with MachineProbe() as probe:
+    with MachineProbe(discovery_wait_s) as probe:
         live = probe.roles_up()
     if not live:
         return named
