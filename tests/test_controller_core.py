@@ -274,7 +274,7 @@ def test_a_stale_feedback_halt_latches_and_the_old_goal_is_not_resumed() -> None
     # Issue 9: "after a stale-feedback halt the controller resumed the old goal by itself".
     machine = _moving_machine()
     machine.deliver_feedback = False
-    machine.run(0.5)
+    machine.run(machine.controller.config.feedback_timeout_s + 0.3)
     _assert_latched(machine.states[-1], "joint_states stale")
     ok, message = machine.controller.resume()
     assert not ok and "joint_states stale" in message  # not while the cause lasts

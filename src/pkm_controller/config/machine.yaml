@@ -26,7 +26,7 @@ joint_limits:   # travel m, velocity m/s, acceleration m/s^2, effort N
   rho3: {lower: -2.6352328660350866, upper: 0.7266781816569434, velocity: 0.5, acceleration: 5.0, effort: 2000.0}
 safety:   # protective limits; read-only parameters of the nodes that apply them
   command_timeout_s: 0.5              # s: the controller refuses a setpoint or trajectory stamped longer ago
-  feedback_timeout_s: 0.2             # s: joint_states silence that makes the controller hold
+  feedback_timeout_s: 0.5             # s: joint_states silence that makes the controller hold
   watchdog_timeout_s: 0.5             # s: watchdog silence that halts the controller (require_watchdog)
   require_watchdog: true              # no margins from the watchdog within watchdog_timeout_s -> halt
   following_error_limit: 0.05         # m per joint: the controller's backstop (feedback vs reference at its stamp)

@@ -151,7 +151,9 @@ class SafetyLimits:
     parameters (parameters.py). Times in s, lengths in m.
 
     command_timeout_s: the controller refuses a setpoint or trajectory stamped longer ago.
-    feedback_timeout_s: joint-state silence after which the controller holds.
+    feedback_timeout_s: joint-state silence after which the controller holds (and, during a motion,
+        latches a halt): 0.5 s, since a loaded 2-core host stalls a node for 0.2-0.4 s and a
+        0.2 s bound latched halts in ordinary moves.
     watchdog_timeout_s: watchdog silence after which the controller halts (require_watchdog).
     require_watchdog: halt when no watchdog verdict arrives within watchdog_timeout_s.
     following_error_limit: the controller's backstop: feedback vs the reference in force at the
@@ -164,7 +166,7 @@ class SafetyLimits:
     """
 
     command_timeout_s: float = 0.5
-    feedback_timeout_s: float = 0.2
+    feedback_timeout_s: float = 0.5
     watchdog_timeout_s: float = 0.5
     require_watchdog: bool = True
     following_error_limit: float = 0.05
