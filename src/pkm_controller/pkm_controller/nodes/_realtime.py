@@ -70,6 +70,20 @@ def take_all(subscription: Any, limit: int = 100_000) -> list[bytes]:
     return out
 
 
+def take_each(subscription: Any, sink: Callable[[bytes, dict[str, Any]], None]) -> int:
+    """Hand every sample waiting in a raw subscription to sink(data, message info), oldest first;
+    returns how many (the recorder's and the live view's drain: no list is built)."""
+    handle = subscription.handle
+    taken = 0
+    with handle:
+        while True:
+            result = handle.take_message(subscription.msg_type, True)
+            if result is None:
+                return taken
+            sink(*result)
+            taken += 1
+
+
 def take_newest(subscription: Any) -> bytes | None:
     """The newest waiting sample of a raw subscription (older ones are discarded), or None."""
     handle = subscription.handle

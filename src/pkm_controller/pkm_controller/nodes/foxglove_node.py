@@ -40,7 +40,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from pkm_controller import conversions, diagnostics, errors, live_view, parameters, topics
 from pkm_controller.bag import schemas
-from pkm_controller.nodes._realtime import TakenByLoop, never_called
+from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_each
 from pkm_controller.nodes._runner import PkmNode, declare_parameters, run_node
 
 FORWARD_IDLE_SLEEP_S = 0.005
@@ -165,16 +165,10 @@ class FoxgloveNode(PkmNode):
         """Take every waiting sample of every topic and hand its bytes to the server."""
         taken = 0
         for subscription, channel in self._targets:
-            handle = subscription.handle
+            def forward(data: bytes, info: dict[str, Any], log: Any = channel.log) -> None:
+                log(data, info.get("received_timestamp") or time.time_ns())
             try:
-                with handle:
-                    while True:
-                        result = handle.take_message(subscription.msg_type, True)
-                        if result is None:
-                            break
-                        data, info = result
-                        channel.log(data, info.get("received_timestamp") or time.time_ns())
-                        taken += 1
+                taken += take_each(subscription, forward)
             except Exception as error:  # a destroyed handle at shutdown ends the forwarding
                 if not self._stop.is_set():
                     self.get_logger().error(f"forwarding {subscription.topic_name} failed: {error}")

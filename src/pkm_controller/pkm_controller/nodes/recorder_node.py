@@ -36,7 +36,7 @@ from pkm_controller import conversions, errors, parameters, topics
 from pkm_controller.bag import qos as bag_qos
 from pkm_controller.bag import schemas
 from pkm_controller.bag.writer import BagWriter
-from pkm_controller.nodes._realtime import TakenByLoop, never_called
+from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_each
 from pkm_controller.nodes._runner import PkmNode, declare_parameters
 
 GRAPH_POLL_PERIOD_S = 0.5
@@ -176,17 +176,11 @@ class RecorderNode(PkmNode):
         write = self.writer.write
         taken = 0
         for subscription, channel_id in self._drain_targets:
-            handle = subscription.handle
+            def record(data: bytes, info: dict[str, Any], channel: int = channel_id) -> None:
+                received = info.get("received_timestamp") or time.time_ns()
+                write(channel, data, received, info.get("source_timestamp") or received)
             try:
-                with handle:
-                    while True:
-                        result = handle.take_message(subscription.msg_type, True)
-                        if result is None:
-                            break
-                        data, info = result
-                        received = info.get("received_timestamp") or time.time_ns()
-                        write(channel_id, data, received, info.get("source_timestamp") or received)
-                        taken += 1
+                taken += take_each(subscription, record)
             except Exception as error:  # a destroyed handle at shutdown ends this subscription
                 if not self._stop_draining.is_set():
                     self.get_logger().error(f"taking from {subscription.topic_name} failed: {error}")
