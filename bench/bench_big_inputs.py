@@ -20,16 +20,23 @@ Offline (no ROS), each printed with wall and CPU time:
 "control loop" diagnostics: periods, skipped, step overruns, max lateness) across the intake,
 the longest gap between its ControllerState stamps, and the time to the trajectory's acceptance.
 
-    python bench/bench_big_inputs.py [--points N] [--lines N] [--json] [--live]
+    python bench/bench_big_inputs.py [--points N] [--lines N] [--json] [--live | --live-only] [--runs N]
+
+Each live run first watches the machine for 5 s without a trajectory (the floor: the same
+machine, recorder and observers), then sends the trajectory: gaps between the controller's
+period stamps (ControllerState, every period) and its loop counters, for both windows.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import json
 import math
 import os
+import signal
+import subprocess
 import sys
 import tempfile
 import threading
@@ -201,9 +208,11 @@ def bench_live(count: int, timeout_s: float = 120.0) -> dict[str, Any]:
     from pkm_controller import topics
     from pkm_controller.machine_client import MachineClient
 
-    client = MachineClient("bench_big_inputs", history=100_000)
+    # The controller state only: the viewer on every stream is --foxglove's client (a Python
+    # client deserialising every 1 kHz stream would take a core of its own here).
+    client = MachineClient("bench_big_inputs", history=100_000, streams=("state",))
     try:
-        if not client.wait_ready(15.0):
+        if not client.wait_ready(15.0, keys=("state",)):
             return {"error": "no machine (start ./pkm up with the same ROS_DOMAIN_ID)"}
 
         def loop_counters() -> dict[str, float]:
@@ -212,6 +221,31 @@ def bench_live(count: int, timeout_s: float = 120.0) -> dict[str, Any]:
             keys = {"periods": "periods [-]", "skipped": "periods skipped [-]",
                     "overruns": "step overruns [-]", "max_lateness_s": "max lateness [s]"}
             return {name: float(values[key]) for name, key in keys.items() if key in values}
+
+        def window(t0: float) -> dict[str, float]:
+            """Gaps between the controller's period stamps since t0 (ControllerState is sent every
+            period, reliably, so a gap is a late period, not a lost sample)."""
+            stamps = [conversions.time_to_ns(s.header.stamp) for s in client.since("state", t0)]
+            gaps = sorted((b - a) * 1e-9 for a, b in itertools.pairwise(stamps))
+            nominal = 0.002
+            return {"periods": len(stamps), "max_gap_ms": gaps[-1] * 1e3 if gaps else math.nan,
+                    "p99_gap_ms": gaps[int(0.99 * (len(gaps) - 1))] * 1e3 if gaps else math.nan,
+                    "gaps_over_2x": sum(1 for g in gaps if g > 2 * nominal)}
+
+        def delta(after: dict[str, float], before: dict[str, float]) -> dict[str, float]:
+            keys = ("periods", "skipped", "overruns")
+            return {k: after[k] - before[k] for k in keys if k in after and k in before}
+
+        # The controller's counters come with its diagnostics (1 Hz): wait for the first ones.
+        client.wait_for(lambda: bool(loop_counters()), 10.0)
+        # The floor: the same machine and observers, no trajectory, as long as the intake takes.
+        floor_s = 5.0
+        t_floor = time.monotonic()
+        floor_before = loop_counters()
+        time.sleep(floor_s)
+        floor = window(t_floor)
+        time.sleep(1.2)
+        floor_counters = delta(loop_counters(), floor_before)
 
         data = cdr.encode_tool_trajectory(0, topics.BASE_FRAME, _points(count))
         before = loop_counters()
@@ -224,16 +258,58 @@ def bench_live(count: int, timeout_s: float = 120.0) -> dict[str, Any]:
                 and state.mode == 3
         ok = client.wait_for(accepted, timeout_s)
         taken_s = time.monotonic() - t0
+        intake = window(t0)
         time.sleep(2.5)  # two diagnostics periods, so that the counters cover the intake
         after = loop_counters()
-        stamps = [conversions.time_to_ns(s.header.stamp) for s in client.since("state", t0)]
-        gaps = [(b - a) * 1e-9 for a, b in itertools.pairwise(stamps)]
         client.send_setpoint(0.0, 0.0, 0.0)  # replace the long trajectory
         return {"points": count, "accepted": ok, "accepted_after_s": taken_s,
-                "loop_before": before, "loop_after": after,
-                "skipped_during": after.get("skipped", math.nan) - before.get("skipped", math.nan),
-                "overruns_during": after.get("overruns", math.nan) - before.get("overruns", math.nan),
-                "max_state_gap_ms": max(gaps) * 1e3 if gaps else math.nan, "states": len(stamps)}
+                "floor": {**floor, "counters": floor_counters, "seconds": floor_s},
+                "intake": {**intake, "counters": delta(after, before)},
+                "max_lateness_s_since_start": after.get("max_lateness_s", math.nan)}
+    finally:
+        client.close()
+
+
+def bench_live_program(lines: int, watch_s: float = 12.0) -> dict[str, Any]:
+    """`./pkm run` of a `lines`-line G64 program on the running machine: the gaps between the
+    controller's period stamps from the run's start for watch_s (s) beside the same length before
+    it (the floor), the time to the first motion; then Ctrl-C (a latched halt) and `./pkm resume`."""
+    from pkm_controller.machine_client import MachineClient
+
+    pkm = str(Path(__file__).resolve().parents[1] / "pkm")
+    client = MachineClient("bench_big_program", history=100_000, streams=("state",))
+    try:
+        if not client.wait_ready(15.0, keys=("state",)):
+            return {"error": "no machine (start ./pkm up with the same ROS_DOMAIN_ID)"}
+
+        def gaps(states: list[Any]) -> dict[str, float]:
+            stamps = [conversions.time_to_ns(m.header.stamp) for m in states]
+            between = sorted((b - a) * 1e-9 for a, b in itertools.pairwise(stamps))
+            return {"periods": len(stamps), "max_gap_ms": between[-1] * 1e3 if between else math.nan,
+                    "gaps_over_2x": sum(1 for g in between if g > 2 * PERIOD_S)}
+
+        with tempfile.TemporaryDirectory() as folder:
+            path = Path(folder) / "big.ngc"
+            path.write_text(cam_program(lines), encoding="utf-8")
+            t_floor = time.monotonic()
+            time.sleep(watch_s)
+            t0 = time.monotonic()
+            floor = gaps(client.since("state", t_floor))
+            run = subprocess.Popen([pkm, "run", str(path), "--timeout", "600"], stdout=subprocess.PIPE,
+                                   stderr=subprocess.STDOUT, text=True)
+            # Moving: the first piece's intake is over and the trajectory runs (mode TRAJECTORY).
+            moving = client.wait_for(lambda: (state := client.get("state")) is not None and
+                                     state.mode in (2, 3), 60.0)
+            first_motion_s = time.monotonic() - t0 if moving else math.nan
+            time.sleep(max(0.0, watch_s - (time.monotonic() - t0)))
+            during = gaps(client.since("state", t0))
+            run.send_signal(signal.SIGINT)
+            out, _ = run.communicate(timeout=60)
+        subprocess.run([pkm, "resume"], capture_output=True, timeout=60)
+        # Back to the centre, where the program is parsed from: each run then parses once.
+        subprocess.run([pkm, "move", "0", "0", "0"], capture_output=True, timeout=120)
+        return {"lines": lines, "first_motion_s": first_motion_s, "floor": floor,
+                "run": during, "run_exit": run.returncode, "run_output": out.strip()[-200:]}
     finally:
         client.close()
 
@@ -244,13 +320,40 @@ def main() -> int:
     parser.add_argument("--lines", type=int, default=100_000)
     parser.add_argument("--thread-seconds", type=float, default=2.0)
     parser.add_argument("--live", action="store_true", help="also measure a running machine")
+    parser.add_argument("--live-only", action="store_true", help="only the running machine (--live)")
+    parser.add_argument("--runs", type=int, default=1, help="--live: trajectories, one after another")
+    parser.add_argument("--foxglove", metavar="URL", default="",
+                        help="--live: a Foxglove client streaming every channel of this live view "
+                             "(`./pkm up --foxglove`: ws://127.0.0.1:8765) for the whole run")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    viewer = None
+    if args.foxglove and (args.live or args.live_only):
+        from bench_ros import start_foxglove_client
+
+        viewer = start_foxglove_client(args.foxglove, output=subprocess.DEVNULL)
+        time.sleep(3.0)  # connected and subscribed to every channel
+    try:
+        return _run(args, viewer)
+    finally:
+        if viewer is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(viewer.pid, signal.SIGINT)
+            viewer.wait(20)
+
+
+def _run(args: argparse.Namespace, viewer: Any) -> int:
     geometry = machine.load_machine(None)
     watchdog = machine.watchdog_config(geometry.thresholds)
     budget = controller_core.ControllerConfig().intake_points_per_period
-    result: dict[str, Any] = {
-        "load_average": os.getloadavg(), "python": sys.version.split()[0],
+    result: dict[str, Any] = {"load_average": os.getloadavg(), "python": sys.version.split()[0],
+                              "viewer": bool(viewer)}
+    if args.live_only:
+        result["live"] = [bench_live(args.points) for _ in range(args.runs)]
+        result["live_program"] = [bench_live_program(args.lines) for _ in range(args.runs)]
+        print(json.dumps(result) if args.json else json.dumps(result, indent=1))
+        return 0
+    result |= {
         "decode": bench_decode(args.points, budget),
         "check": bench_check(geometry, watchdog),
         "worker_thread": bench_worker_thread(geometry, watchdog, args.thread_seconds),
@@ -258,7 +361,8 @@ def main() -> int:
         "first_motion": bench_first_motion(geometry, watchdog, args.lines),
     }
     if args.live:
-        result["live"] = bench_live(args.points)
+        result["live"] = [bench_live(args.points) for _ in range(args.runs)]
+        result["live_program"] = [bench_live_program(args.lines) for _ in range(args.runs)]
     if args.json:
         print(json.dumps(result))
         return 0

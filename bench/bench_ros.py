@@ -469,9 +469,10 @@ def _free_port() -> int:
         return port
 
 
-def start_foxglove_client(url: str) -> subprocess.Popen[bytes]:
+def start_foxglove_client(url: str, output: Any = subprocess.PIPE) -> subprocess.Popen[bytes]:
     """The node Foxglove client streaming (and decoding) every channel until SIGINT; installs its
-    pinned packages first (`npm ci`) when they are missing."""
+    pinned packages first (`npm ci`) when they are missing. output: where its stdout goes (a
+    file for a long run: a pipe nobody reads fills at 64 KB and stalls the client)."""
     import shutil
 
     node, npm = shutil.which("node"), shutil.which("npm")
@@ -483,7 +484,7 @@ def start_foxglove_client(url: str) -> subprocess.Popen[bytes]:
                        timeout=300)
     return subprocess.Popen(["timeout", "--signal=INT", "7200", node, "client.mjs", "--url", url, "--stream",
                              "--decode-all", "--timeout", "7000"], cwd=FOXGLOVE_CLIENT_DIR,
-                            stdout=subprocess.PIPE, start_new_session=True)
+                            stdout=output, start_new_session=True)
 
 
 def stop_foxglove_client(client: subprocess.Popen[bytes]) -> dict[str, Any]:

@@ -9,16 +9,17 @@ Linux bridge (a switch):
 
 Every host has `lo` up and a route for 224.0.0.0/4 on eth0, so that DDS discovery with
 ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET finds the others over the link. Names carry the test run's
-pid (unique per run); `close()` deletes every namespace (and with it every link, qdisc and nft
-table in it), and is safe to call twice or after a half-made `create()`.
+pid (unique per run); `close()` deletes every namespace (and with it every link and qdisc in
+it), and is safe to call twice or after a half-made `create()`.
 
 Impairments of one host's link, both directions (egress of its eth0 and of its bridge port):
-- loss: an nft table in the host with `numgen random mod 100 < N drop` on the input and output
-  hooks of eth0 (needs the `nft` tool: Debian's nftables);
-- bottleneck: a tbf (token bucket) of a given rate and queue: the kernels of these machines have no
-  netem (CONFIG_NET_SCH_NETEM unset) and no fq/etf, so no qdisc delays a packet by a fixed time;
-  a tbf whose rate is below the offered load keeps a standing queue, and a packet waits up to
-  queue/rate in it (queueing delay, with tail drops of the excess);
+- delay and loss: the kernels of these machines have no netem (CONFIG_NET_SCH_NETEM unset) and no
+  fq/etf, so no qdisc delays a packet by a fixed time; tests/delay_line.py does it in user space:
+  the host's port leaves the bridge and the delay line forwards every frame between it and a new
+  port on the bridge, a fixed time later or not at all (random loss);
+- bottleneck: a tbf (token bucket) of a given rate and queue: a tbf whose rate is below the
+  offered load keeps a standing queue, and a packet waits up to queue/rate in it (queueing delay,
+  with tail drops of the excess);
 - cut: the host's port taken off the bridge (carrier stays up), and put back.
 
 Requires root (CAP_NET_ADMIN) and iproute2; `unavailable_reason()` says why not.
@@ -30,14 +31,18 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 SUBNET_PREFIX = "10.77.0."
 HOSTS = ("plant", "controller", "recorder")
 PORTS = {"plant": "pa", "controller": "pb", "recorder": "pc"}
+DELAY_TAPS = {"plant": "da", "controller": "db", "recorder": "dc"}
+"""The veth (in the bridge namespace) of a host's delay line; its peer, name + "b", is on br0."""
+DELAY_LINE = Path(__file__).with_name("delay_line.py")
 ADDRESSES = {"plant": SUBNET_PREFIX + "1", "controller": SUBNET_PREFIX + "2", "recorder": SUBNET_PREFIX + "3"}
-LOSS_TABLE = "pkm_loss"
 
 
 def unavailable_reason() -> str | None:
@@ -57,14 +62,6 @@ def unavailable_reason() -> str | None:
             return f"no veth links in this kernel: {veth.stderr.strip()}"
     finally:
         subprocess.run(["ip", "netns", "del", probe], capture_output=True)
-    return None
-
-
-def loss_unavailable_reason() -> str | None:
-    """Why packet loss cannot be emulated (None when it can)."""
-    if shutil.which("nft") is None:
-        return ("packet loss needs the `nft` tool: apt-get install nftables (scripts/bootstrap.sh "
-                "installs it when run as root on Debian)")
     return None
 
 
@@ -114,7 +111,7 @@ class NetnsLab:
         return self
 
     def close(self) -> None:
-        """Delete every namespace of the lab (links, qdiscs and nft tables go with them)."""
+        """Delete every namespace of the lab (links and qdiscs go with them)."""
         for ns in (*self.namespaces.values(), self.bridge_ns):
             subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=20)
 
@@ -130,22 +127,6 @@ class NetnsLab:
         self.close()
 
     # --- impairments of one host's link ----------------------------------------------------
-
-    def set_loss(self, host: str, percent: int) -> None:
-        """Drop percent % of the packets into and out of the host's eth0, at random (nft)."""
-        if not 0 < percent < 100:
-            raise ValueError(f"loss percent must be in (0, 100), got {percent}")
-        self.clear_loss(host)
-        rules = (f"table inet {LOSS_TABLE} {{\n"
-                 f"  chain lossy_in {{ type filter hook input priority 0; policy accept;\n"
-                 f"    iifname \"eth0\" numgen random mod 100 < {percent} drop\n  }}\n"
-                 f"  chain lossy_out {{ type filter hook output priority 0; policy accept;\n"
-                 f"    oifname \"eth0\" numgen random mod 100 < {percent} drop\n  }}\n}}\n")
-        _run(["ip", "netns", "exec", self.namespaces[host], "nft", "-f", "-"], stdin=rules)
-
-    def clear_loss(self, host: str) -> None:
-        subprocess.run(["ip", "netns", "exec", self.namespaces[host], "nft", "delete", "table", "inet",
-                        LOSS_TABLE], capture_output=True, timeout=20)
 
     def link_bytes(self, host: str) -> tuple[int, int]:
         """(sent, received) bytes of the host's eth0 so far."""
@@ -184,6 +165,29 @@ class NetnsLab:
                        capture_output=True, timeout=20)
         subprocess.run(["tc", "-n", self.bridge_ns, "qdisc", "del", "dev", PORTS[host], "root"],
                        capture_output=True, timeout=20)
+
+    def insert_delay_line(self, host: str, delay_ms: float, loss_percent: float, seed: int = 1) -> list[str]:
+        """Put a delay line (tests/delay_line.py) into the host's link: its port leaves the bridge,
+        a new veth joins it, and the returned argv (run it in the bridge namespace, stop it with
+        SIGTERM) forwards frames between the two, each delay_ms later (both directions) or dropped
+        with probability loss_percent %. What `tc netem delay D loss L` on the link would do."""
+        port, tap = PORTS[host], DELAY_TAPS[host]
+        br = ["ip", "-n", self.bridge_ns]
+        _run([*br, "link", "add", tap, "type", "veth", "peer", "name", tap + "b"])
+        _run([*br, "link", "set", tap + "b", "master", "br0"])
+        for device in (tap, tap + "b", port):
+            _run([*br, "link", "set", device, "up", "promisc", "on"])
+        _run([*br, "link", "set", port, "nomaster"])
+        return ["ip", "netns", "exec", self.bridge_ns, sys.executable, str(DELAY_LINE), "--a", port,
+                "--b", tap, "--delay-ms", f"{delay_ms:g}", "--loss-percent", f"{loss_percent:g}",
+                "--seed", str(seed)]
+
+    def remove_delay_line(self, host: str) -> None:
+        """The host's port back on the bridge and the delay line's veth gone (stop its process
+        first)."""
+        subprocess.run(["ip", "-n", self.bridge_ns, "link", "del", DELAY_TAPS[host]], capture_output=True,
+                       timeout=20)
+        _run(["ip", "-n", self.bridge_ns, "link", "set", PORTS[host], "master", "br0"])
 
     def cut(self, host: str) -> None:
         """Cut the host's link: its port leaves the bridge, so nothing passes between the host and

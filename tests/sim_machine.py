@@ -72,12 +72,15 @@ class SimulatedMachine:
         self.reports: list[watchdog_core.MarginReport] = []
         self._last_state: controller_core.ControllerState | None = None
         self._feedback: collections.deque[Feedback] = collections.deque()
+        # (stamp ns, positions, velocities, sent: the controller's command_joints)
         self._commands: collections.deque[tuple[int, tuple[float, float, float],
-                                                tuple[float, float, float]]] = collections.deque()
+                                                tuple[float, float, float], bool]] = collections.deque()
         self.feedback_delay = feedback_delay_periods
         self.command_delay = command_delay_periods
         self.deliver_feedback = True
         self.deliver_watchdog = True
+        self.deliver_commands = True  # False: the plant gets no joint command (a cut link)
+        self.plant_state: plant_model.PlantState | None = None  # the plant's newest state
 
     def send(self, command: Command) -> None:
         self.pending.append(command)
@@ -86,6 +89,7 @@ class SimulatedMachine:
         self.now_ns += self.period_ns
         now = self.now_ns
         state = self.scheduler.update((now - T0_NS) * 1e-9)
+        self.plant_state = state
         stamp = T0_NS + round(self.scheduler.sim_t * 1e9)
         measured = state.positions if state.feedback_valid else None
         self._feedback.append(Feedback(stamp, measured))
@@ -112,9 +116,12 @@ class SimulatedMachine:
         if out is not None:
             self.states.append(out)
             self._last_state = out
-            self._commands.append((out.stamp_ns, out.reference_joints, out.joint_velocities))
+            self._commands.append((out.stamp_ns, out.reference_joints, out.joint_velocities,
+                                   outputs.command_joints))
             while len(self._commands) > self.command_delay:
-                stamp_ns, positions, velocities = self._commands.popleft()
+                stamp_ns, positions, velocities, sent = self._commands.popleft()
+                if not (sent and self.deliver_commands):
+                    continue
                 self.scheduler.push((stamp_ns - T0_NS) * 1e-9 + self.period_s, positions, velocities)
         return out
 

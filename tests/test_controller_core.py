@@ -294,6 +294,50 @@ def test_a_stale_feedback_halt_latches_and_the_old_goal_is_not_resumed() -> None
     assert machine.run_until_arrived(10.0)
 
 
+def test_after_a_cut_link_the_reference_takes_the_measured_pose_so_nothing_moves_by_itself() -> None:
+    # Issue 9, several hosts: the plant, cut off, stops on its own command timeout away from the
+    # controller's decelerated reference; when the link returns the axes must not move to it.
+    machine = _moving_machine()
+    machine.deliver_feedback = False
+    machine.deliver_commands = False
+    machine.run(machine.controller.config.feedback_timeout_s + 0.5)
+    assert machine.plant_state is not None
+    cut_off = machine.plant_state.true_positions
+    reference = machine.states[-1].reference_joints
+    assert max(abs(a - b) for a, b in zip(cut_off, reference, strict=True)) > 1e-4  # they differ
+    machine.deliver_feedback = True
+    machine.deliver_commands = True
+    machine.run(1.0)
+    after = machine.plant_state.true_positions
+    assert max(abs(a - b) for a, b in zip(after, cut_off, strict=True)) < 2.5e-6  # not one count
+    last = machine.states[-1]
+    assert last.reference_joints == pytest.approx(after, abs=2.5e-6)
+    _assert_latched(last, "joint_states stale")
+    assert any("joint feedback back" in e.text for e in machine.events)
+    # Only the links were cut here: the same with the commands still flowing, which the
+    # controller itself withholds while its feedback is stale.
+    assert machine.controller.resume()[0]
+    machine.send(setpoint(0.0, 0.0, 0.0, feed=0.2))
+    assert machine.run_until_arrived(10.0)
+
+
+def test_no_joint_command_goes_out_while_the_feedback_is_stale() -> None:
+    machine = _moving_machine()
+    machine.deliver_feedback = False  # the commands still reach the plant: only feedback is lost
+    timeout = machine.controller.config.feedback_timeout_s
+    machine.run(timeout + 0.5)
+    stopped = machine.plant_state.true_positions if machine.plant_state else None
+    assert stopped is not None
+    machine.run(0.5)
+    assert machine.plant_state is not None
+    # Not commanded, the plant stopped on its command timeout and stays where it stopped.
+    assert max(abs(a - b) for a, b in zip(machine.plant_state.true_positions, stopped, strict=True)) < 2.5e-6
+    machine.deliver_feedback = True
+    machine.run(1.0)
+    assert max(abs(a - b) for a, b in zip(machine.plant_state.true_positions, stopped, strict=True)) < 2.5e-6
+    _assert_latched(machine.states[-1], "joint_states stale")
+
+
 def test_a_silent_watchdog_latches_a_halt_of_a_motion() -> None:
     machine = _moving_machine()
     machine.deliver_watchdog = False

@@ -74,8 +74,14 @@ class Hosts:
 
     def start(self, host: str, argv: Sequence[str], name: str,
               timeout_s: float = MODULE_TIMEOUT_S) -> ManagedProcess:
-        proc = ManagedProcess(self.lab.exec_argv(host, argv), timeout_s=timeout_s,
-                              log_path=self.log_dir / f"{name}-{len(self.procs)}.log", env=self.env)
+        """Start argv inside the host's namespace, stopped at teardown."""
+        return self.start_argv(self.lab.exec_argv(host, argv), name, timeout_s)
+
+    def start_argv(self, argv: Sequence[str], name: str,
+                   timeout_s: float = MODULE_TIMEOUT_S) -> ManagedProcess:
+        """Start argv as it is (it enters its namespace itself), stopped at teardown."""
+        proc = ManagedProcess(argv, timeout_s=timeout_s, env=self.env,
+                              log_path=self.log_dir / f"{name}-{len(self.procs)}.log")
         self.procs.append(proc)
         return proc
 
@@ -241,28 +247,57 @@ def test_moves_arrive_across_hosts_and_the_recorder_host_bags_them(hosts):
         assert any(math.dist(pose, goal) < 1e-3 for pose in arrived), (goal, arrived[-3:])
 
 
-def _impair(hosts: Hosts, kind: str) -> str:
-    """Impair the plant's link; returns what was measured of it (for the report)."""
-    if kind == "loss":
-        reason = netns.loss_unavailable_reason()
-        if reason:
-            pytest.skip(reason)
-        hosts.lab.set_loss("plant", 5)
-        return "5 % loss each way (nft numgen)"
-    # No netem in this kernel: a tbf at 95 % of the measured load, with a 20 ms queue.
-    out_kbit, in_kbit = hosts.lab.link_rates_kbit("plant", 1.0)
-    hosts.lab.set_bottleneck("plant", 0.95 * out_kbit, 0.95 * in_kbit, 20.0)
-    rtt = hosts.lab.ping_ms("controller", "plant", 5)
-    return f"tbf at 95 % of {out_kbit:.0f}/{in_kbit:.0f} kbit/s out/in, 20 ms queue; ping RTT ms {rtt}"
+DELAY_MS = 20.0
+LOSS_PERCENT = 5.0
+"""The impaired link of issue 9: what `tc netem delay 20ms loss 5%` on the plant's link would do."""
 
 
-@pytest.mark.parametrize("kind", ["loss", "slow"])
+class Impairment:
+    """An impairment of the plant's link for the length of a `with` block; `measured` says what
+    the link did (for the report)."""
+
+    def __init__(self, hosts: Hosts, kind: str) -> None:
+        self.hosts, self.kind = hosts, kind
+        self.delay_line: ManagedProcess | None = None
+        self.measured = ""
+
+    def __enter__(self) -> Impairment:
+        lab = self.hosts.lab
+        if self.kind == "delay_and_loss":
+            argv = lab.insert_delay_line("plant", DELAY_MS, LOSS_PERCENT, seed=os.getpid())
+            self.delay_line = self.hosts.start_argv(argv, "delay-line")
+            assert wait_for(lambda: '"ready"' in text(self.delay_line), 30, 0.1), text(self.delay_line)
+            rtt = lab.ping_ms("controller", "plant", 5)
+            # Each way DELAY_MS: a round trip (the ones not lost) takes twice that, or more.
+            assert all(t >= 2 * DELAY_MS for t in rtt), rtt
+            self.measured = f"{DELAY_MS:g} ms delay and {LOSS_PERCENT:g} % loss each way; ping RTT ms {rtt}"
+        else:
+            # A congested link: a tbf at 95 % of the measured load, with a 20 ms queue.
+            out_kbit, in_kbit = lab.link_rates_kbit("plant", 1.0)
+            lab.set_bottleneck("plant", 0.95 * out_kbit, 0.95 * in_kbit, 20.0)
+            rtt = lab.ping_ms("controller", "plant", 5)
+            self.measured = (f"tbf at 95 % of {out_kbit:.0f}/{in_kbit:.0f} kbit/s out/in, 20 ms queue; "
+                             f"ping RTT ms {rtt}")
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        lab = self.hosts.lab
+        if self.delay_line is not None:
+            self.delay_line.stop()
+            lab.remove_delay_line("plant")
+            report = [line for line in text(self.delay_line).splitlines() if '"forwarded"' in line]
+            self.measured += "; delay line: " + (report[-1] if report else "no report")
+        else:
+            self.measured += "; " + lab.qdisc_stats("plant")
+            lab.clear_bottleneck("plant")
+
+
+@pytest.mark.parametrize("kind", ["delay_and_loss", "congested"])
 def test_impaired_plant_link_completes_or_holds_safely(hosts, kind, record_property):
     reset(hosts, only_if_faulted=True)
     t0 = time.time()
-    measured = _impair(hosts, kind)
     outcomes = []
-    try:
+    with Impairment(hosts, kind) as impairment:
         for goal in GOALS[:2]:
             code, out = hosts.move(goal, timeout_s=20)
             outcomes.append((code, out.strip().splitlines()[-1:] if out.strip() else out))
@@ -272,16 +307,14 @@ def test_impaired_plant_link_completes_or_holds_safely(hosts, kind, record_prope
             if code != 0:  # no reset here: the next move is then refused as faulted, with the reason
                 assert any(word in out.lower() for word in ("fault", "halted", "refused")), out
                 assert out.rstrip().split(": ")[-1].strip(), out  # a reason after the status
-        if kind == "slow":
-            measured += "; " + hosts.lab.qdisc_stats("plant")
-    finally:
-        hosts.lab.clear_loss("plant")
-        hosts.lab.clear_bottleneck("plant")
     t1 = time.time()
     hosts.wait_caught_up(t1)
-    record_property("impairment", measured)
+    record_property("impairment", impairment.measured)
     record_property("outcomes", repr(outcomes))
-    print(f"{kind}: {measured}\noutcomes: {outcomes}")
+    print(f"{kind}: {impairment.measured}\noutcomes: {outcomes}")
+    if impairment.delay_line is not None:
+        assert '"forwarded"' in impairment.measured and '"send_errors": 0' in impairment.measured, \
+            impairment.measured
     samples = hosts.joints(t0, t1)
     assert len(samples) >= 10, hosts.logs()
     assert_inside_limits(samples)

@@ -241,10 +241,10 @@ def test_watch_once_shows_margins_joints_and_diagnostics(machine):
     import os
 
     # rich sizes the table to the terminal; a wide one keeps every column unabridged. The wait
-    # covers discovery plus more than one period of the ~1 Hz diagnostics of every node.
+    # is an upper bound: --once prints as soon as every machine node has reported (~1 Hz each).
     env = {**os.environ, "COLUMNS": "200"}
     proc = subprocess.run([sys.executable, "-m", "pkm_controller.cli.main", "watch", "--once",
-                           "--wait", "6"], capture_output=True, text=True, timeout=60, env=env)
+                           "--wait", "20"], capture_output=True, text=True, timeout=60, env=env)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     for word in ("rho1", "rho3", "lambda_1", "m_b", "pkm_watchdog", "pkm_plant"):
         assert word in proc.stdout, (word, proc.stdout)

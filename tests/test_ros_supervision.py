@@ -16,6 +16,7 @@ import time
 import pytest
 
 from conftest import FAST_DISCOVERY, wait_for
+from pkm_controller import topics
 from pkm_controller.cli.api.exit_codes import EXIT_MACHINE_UP, EXIT_NODE_SILENT
 from pkm_controller.machine import load_machine
 from ros_client import MachineClient
@@ -54,7 +55,10 @@ def test_a_second_up_is_refused_and_the_first_machine_still_moves(spawn):
     out = second.output()
     assert second.popen.returncode == EXIT_MACHINE_UP, out
     assert "a machine is already up" in out, out
-    assert any(f"node {name} is up" in out for name in ("pkm_controller", "pkm_watchdog", "pkm_plant")), out
+    # Evidence of each role: the node by name, or a publisher of its topic (whichever the probe
+    # discovered first: node names come with the graph's later announcements).
+    for role, topic in (("controller", topics.JOINT_COMMANDS.name), ("plant", topics.JOINT_STATES.name)):
+        assert re.search(rf"{role}: (node pkm_{role} is up|(pkm_{role}|a node) publishes {topic})", out), out
     assert "started " not in out, out  # refused before any node was started
     # A partial machine of the roles that are up is refused too; the first is still whole.
     plant_again = spawn([*UP, "--only", "plant", "--discovery-wait", "4"], timeout_s=90,

@@ -84,9 +84,10 @@ let finished = false;
 function finish(code) {
   if (finished) return;
   finished = true;
-  process.stdout.write(JSON.stringify(out) + "\n");
   try { client.close(); } catch { /* already closed */ }
-  process.exit(code);
+  // Exit once the report is written: to a pipe, stdout is asynchronous, and process.exit() right
+  // after write() cut a report longer than the pipe's 64 KB (the bench's long runs).
+  process.stdout.write(JSON.stringify(out) + "\n", () => process.exit(code));
 }
 
 const timer = setTimeout(() => { note(`timeout after ${args.timeout} s`); finish(0); }, args.timeout * 1000);

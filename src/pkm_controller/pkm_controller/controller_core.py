@@ -32,7 +32,10 @@ at its limits and holds), every command is refused with REFUSED_HALTED and the r
 `resume()` clears it (refused while faulted: faults need `reset_faults()`, which clears both). A
 stale input at rest stops nothing and latches nothing; commands are refused while it lasts. The
 watchdog's slow-down and halt near the margin band are not latched here (moving away is allowed,
-as in MoveIt Servo).
+as in MoveIt Servo). When joint feedback comes back after it was stale, the reference takes the
+measured pose (as after a fault): the plant stopped on its own command timeout somewhere else than
+the controller's decelerated reference, and commanding that reference would move the axes by
+themselves when the link returns (measured: 2 mm through a cut network link).
 
 Times: now_ns is the clock of the header stamps (ns); timeouts are measured on it.
 Units: m, rad, s.
@@ -241,10 +244,16 @@ class Event:
 @dataclass(frozen=True, slots=True)
 class ControllerOutputs:
     """state: None until the first usable feedback (nothing is commanded before it).
-    events: refusals, faults and halts of this period, for the log and the diagnostics."""
+    events: refusals, faults and halts of this period, for the log and the diagnostics.
+    command_joints: whether this period's joint command goes to the plant: not while the joint
+    feedback is stale. The plant then stops on its own command timeout and holds; when feedback
+    comes back the reference takes the measured pose first, so the first command the plant gets
+    is where it stands (before: it got the controller's held reference, which it had never
+    reached, and moved 2 mm, then 58 um, by itself when a cut link returned)."""
 
     state: ControllerState | None
     events: tuple[Event, ...] = ()
+    command_joints: bool = True
 
 
 HALT_BY_SERVICE = "halt requested (halt service)"
@@ -331,6 +340,7 @@ class ControllerCore:
         self.feedback_pose: Vec3 | None = None
         self.feedback_stamp_ns = 0
         self.feedback_t_ns: int | None = None
+        self._feedback_was_stale = False  # the last period's feedback was stale
         self.watchdog_verdict: WatchdogVerdict | None = None
         self.watchdog_t_ns: int | None = None
         self.reference: Vec3 | None = None
@@ -431,7 +441,7 @@ class ControllerCore:
         self._pending_events = []
         scale = self._compose_scale(now_ns, feedback_stale)
         self._next_command(now_ns, scale, feedback_stale)
-        return ControllerOutputs(self._state(now_ns), tuple(self._events))
+        return ControllerOutputs(self._state(now_ns), tuple(self._events), command_joints=not feedback_stale)
 
     # 1. inputs ------------------------------------------------------------------------------
 
@@ -639,6 +649,17 @@ class ControllerCore:
         the feedback is stale."""
         age_s = math.inf if self.feedback_t_ns is None else (now_ns - self.feedback_t_ns) * 1e-9
         feedback_stale = age_s > self.config.feedback_timeout_s
+        came_back = self._feedback_was_stale and not feedback_stale
+        self._feedback_was_stale = feedback_stale
+        if came_back and self.feedback_pose is not None and not self.fault_reason:
+            # Hold where the axes are, not where the reference went on without feedback. The
+            # references of before are no measure of this plant's error: forget them (samples
+            # measured before now find none and are not checked).
+            self._hold_at(self.feedback_pose)
+            self._history.clear()
+            self._history_stamps.clear()
+            self._events.append(Event("info", "joint feedback back: holding at the measured pose"))
+            return feedback_stale
         if self.fault_reason or feedback_stale or self.feedback_joints is None:
             return feedback_stale
         aligned = self._reference_at(self.feedback_stamp_ns)

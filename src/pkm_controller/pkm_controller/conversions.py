@@ -32,10 +32,22 @@ if TYPE_CHECKING:  # imported where used: only the scene node needs them, the ma
     from visualization_msgs.msg import Marker, MarkerArray
 
 CONTROL_INPUT_QOS = topics.QosSpec(
-    True, 5, False,
+    False, 5, False,
     "control input (feedback, commands, margins) of a node that acts on the newest sample only: "
     "a short queue, so that a node that fell behind on a loaded machine drops old samples instead "
-    "of acting on a backlog (reliable, so compatible with the publishers' reliable streams)")
+    "of acting on a backlog; best effort (see CONTROL_STREAM_INPUT_QOS)")
+CONTROL_STREAM_INPUT_QOS = topics.QosSpec(
+    False, topics.STREAM_QOS.depth, False,
+    "control-rate stream that a control node evaluates sample by sample (the plant's joint "
+    "commands, the watchdog's inputs): the stream's depth, best effort")
+"""Why best effort: a reliable reader delivers in order, so one lost packet holds back every later
+sample until the writer's next heartbeat repairs it (Fast DDS: seconds). Through a link with 20 ms
+delay and 5 % loss, a reliable reader of /joint_states got 299 samples in 20 s with gaps up to 3 s,
+a best-effort one 9 443 with gaps up to 8 ms (README, Topics and services): a best-effort reader
+skips the lost sample and takes the next one a period later. A best-effort
+reader matches the reliable writers of the streams, which stay reliable for the recorder (a
+reliable reader): the bag still gets every sample. Loss of the whole stream is the stale-input
+timeout's job. PlantState stays reliable (topics.STATE_QOS): its fault is sent on change."""
 
 
 def qos_profile(spec: topics.QosSpec) -> QoSProfile:

@@ -315,3 +315,54 @@ def graph_endpoints(node: Any, topic: str) -> list[Any]:
             continue
         out.append(Endpoint(f"{info.node_namespace.rstrip('/')}/{info.node_name}", bytes(info.endpoint_gid)))
     return out
+
+
+class BackgroundTake:
+    """Takes the samples of a raw subscription in a thread of its own; the control loop drains
+    what it took (`drain`). For messages whose take is longer than a period: a 4 MB
+    ToolTrajectory (100 000 waypoints) took 2.2-5.6 ms to take here, and in the loop thread that
+    was the one period longer than 2 x nominal of each big intake (4.6-6.1 ms, bench_big_inputs
+    --live). The take goes through `PublisherTake` (rcl_take_serialized_message by ctypes, which
+    releases the GIL while rcl copies the sample), so the loop runs on meanwhile; only the copy
+    into Python bytes holds the GIL (about 0.5 ms for 4 MB).
+
+    Samples keep their arrival order. A sample waits at most poll_s (s) plus its take in this
+    thread before the loop can drain it. start() after the node is made; stop() before the
+    subscription is destroyed (it joins the thread, then frees the take buffer)."""
+
+    def __init__(self, subscription: Any, name: str, poll_s: float = 0.002) -> None:
+        self._take = PublisherTake(subscription)
+        self._poll_s = poll_s
+        self._taken: list[bytes] = []
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def drain(self, limit: int) -> list[bytes]:
+        """The oldest samples taken so far, at most limit (the rest stay for the next call)."""
+        with self._lock:
+            out, self._taken = self._taken[:limit], self._taken[limit:]
+        return out
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            taken = self._take.take_all(16)
+            if taken:
+                with self._lock:
+                    self._taken.extend(data for data, _gid in taken)
+            else:
+                self._stop.wait(self._poll_s)
+
+    def stop(self, timeout_s: float = 2.0) -> bool:
+        """Stop and join the thread, then free the take buffer; False if it did not stop in time
+        (the buffer is then left allocated: the thread may still be inside a take)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout_s)
+        if self._thread.is_alive():
+            return False
+        self._take.close()
+        return True

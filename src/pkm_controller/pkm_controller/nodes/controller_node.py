@@ -41,6 +41,7 @@ from pkm_controller import (
     trajectory,
 )
 from pkm_controller.nodes._realtime import (
+    BackgroundTake,
     PublisherTake,
     TakenByLoop,
     graph_endpoints,
@@ -105,13 +106,18 @@ class ControllerNode(PkmNode):
                                                      command, raw=True, callback_group=loop)
         self.trajectory_sub = self.create_subscription(ToolTrajectory, topics.TOOL_TRAJECTORY.name,
                                                        never_called, command, raw=True, callback_group=loop)
+        # Taken in a thread of its own: a big trajectory takes longer to take than a period.
+        self.trajectory_take = BackgroundTake(self.trajectory_sub, "pkm_controller trajectory take")
+        self.trajectory_take.start()
         self.joint_state_sub = self.create_subscription(JointState, topics.JOINT_STATES.name, never_called,
                                                         latest, raw=True, callback_group=loop)
         # Only the commanded margins: the watchdog folds a stale measured state into them.
         self.margins_sub = self.create_subscription(SingularityMargins, topics.MARGINS_COMMANDED.name,
                                                     never_called, latest, raw=True, callback_group=loop)
+        # Reliable: the plant sends a fault on change (and then at its state rate).
         self.plant_state_sub = self.create_subscription(PlantState, topics.PLANT_STATE.name, never_called,
-                                                        latest, raw=True, callback_group=loop)
+                                                        conversions.qos_profile(topics.STATE_QOS), raw=True,
+                                                        callback_group=loop)
         self.plant_state_take = PublisherTake(self.plant_state_sub)
         self.plant_gate = plant_core.PublisherGate(f"{self.get_namespace().rstrip('/')}/{topics.PLANT_NODE}")
         self._check_publishers()
@@ -134,7 +140,7 @@ class ControllerNode(PkmNode):
         commands = [conversions.setpoint_command_from_cdr(data)
                     for data in take_all(self.setpoint_sub, _MAX_COMMANDS_PER_PERIOD)]
         commands += [conversions.trajectory_command_from_cdr(data)
-                     for data in take_all(self.trajectory_sub, _MAX_COMMANDS_PER_PERIOD)]
+                     for data in self.trajectory_take.drain(_MAX_COMMANDS_PER_PERIOD)]
         joint_state = take_newest(self.joint_state_sub)
         margins = take_newest(self.margins_sub)
         inputs = controller_core.ControllerInputs(
@@ -147,8 +153,9 @@ class ControllerNode(PkmNode):
         self.last_now_ns = now_ns
         state = outputs.state
         if state is not None:
-            self.command_pub.publish(conversions.joint_command_cdr(
-                state.stamp_ns, state.reference_joints, state.joint_velocities, self.period_s))
+            if outputs.command_joints:
+                self.command_pub.publish(conversions.joint_command_cdr(
+                    state.stamp_ns, state.reference_joints, state.joint_velocities, self.period_s))
             self.state_pub.publish(conversions.controller_state_cdr(state))
             self.last_state = state
         for event in outputs.events:
@@ -174,7 +181,10 @@ class ControllerNode(PkmNode):
                                       f"{', '.join(self.plant_gate.foreign)}")
 
     def close(self) -> None:
-        """Free the take buffer (the loop has stopped; called before destroy_node)."""
+        """Stop the trajectory take and free the take buffers (the loop has stopped; called
+        before destroy_node)."""
+        if not self.trajectory_take.stop():
+            self.get_logger().error("the trajectory take thread did not stop")
         self.plant_state_take.close()
 
     def _log(self, event: controller_core.Event) -> None:

@@ -119,8 +119,9 @@ class PlantNode(PkmNode):
         self.pose_pub = self.create_publisher(PoseStamped, topics.TOOL_POSE.name, stream)
         # Every command is replayed in time order: the deep stream queue, taken by the loop.
         loop = TakenByLoop()
-        self.command_sub = self.create_subscription(JointTrajectory, topics.JOINT_COMMANDS.name, never_called,
-                                                    stream, raw=True, callback_group=loop)
+        self.command_sub = self.create_subscription(
+            JointTrajectory, topics.JOINT_COMMANDS.name, never_called,
+            conversions.qos_profile(conversions.CONTROL_STREAM_INPUT_QOS), raw=True, callback_group=loop)
         # The controller's mode: FAULT stops the plant (newest sample only).
         self.controller_state_sub = self.create_subscription(
             ControllerState, topics.CONTROLLER_STATE.name, never_called,

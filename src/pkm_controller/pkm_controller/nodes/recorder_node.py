@@ -30,6 +30,7 @@ from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
 
 from pkm_controller import conversions, errors, parameters, topics
@@ -210,8 +211,16 @@ class RecorderNode(PkmNode):
 
 def main(args: list[str] | None = None, *, duration_s: float = 0.0, raise_errors: bool = False) -> int:
     """Run the recorder until SIGINT/SIGTERM (or for duration_s > 0 seconds); 0 when the bag
-    was finalised. With raise_errors (the CLI), PkmError propagates instead of exit code 2."""
-    rclpy.init(args=args)
+    was finalised. With raise_errors (the CLI), PkmError propagates instead of exit code 2.
+
+    The signal handlers only record the signal, as in `_runner.run_nodes`: with rclpy's own
+    (which shut the context down and then raise KeyboardInterrupt at the next signal), the
+    second SIGINT that a process manager and `timeout` both send could land before the clean-up
+    began, and `./pkm record` ended "interrupted" (130) with its bag still finalised."""
+    stop_requested: list[int] = []
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda received, _frame: stop_requested.append(received))
     node: RecorderNode | None = None
     code = 0
     try:
@@ -219,7 +228,7 @@ def main(args: list[str] | None = None, *, duration_s: float = 0.0, raise_errors
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         deadline = time.monotonic() + duration_s if duration_s > 0 else None
-        while ok() and (deadline is None or time.monotonic() < deadline):
+        while not stop_requested and ok() and (deadline is None or time.monotonic() < deadline):
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -50,10 +50,11 @@ class WatchdogNode(PkmNode):
         }
         # Every sample is evaluated: the inputs keep the streams' depth (1 s of samples).
         loop = TakenByLoop()
+        inputs = conversions.qos_profile(conversions.CONTROL_STREAM_INPUT_QOS)
         self.state_sub = self.create_subscription(ControllerState, topics.CONTROLLER_STATE.name, never_called,
-                                                  stream, raw=True, callback_group=loop)
+                                                  inputs, raw=True, callback_group=loop)
         self.joint_state_sub = self.create_subscription(JointState, topics.JOINT_STATES.name, never_called,
-                                                        stream, raw=True, callback_group=loop)
+                                                        inputs, raw=True, callback_group=loop)
         self.updater = diagnostics.Updater(self, hardware_id=f"pkm/{self.geometry.name}")
         self.updater.add("singularity margins", self._diag_margins)
         self.updater.add("inputs", self._diag_inputs)

@@ -79,18 +79,30 @@ class RunVerb(Verb):
             report = program_check.dry_run(program, geometry, watchdog, limiter, start)
             print(json.dumps(report.as_json()) if args.json else program_check.format_report(report))
             return 0 if report.ok else EXIT_INPUT
-        # Parse once before touching ROS, so that a bad line is reported at once (naming it),
-        # from where the simulated machine starts; parsed again below only when the machine is
-        # elsewhere (a 100 000-line program takes about 1.2 s to parse: motion starts sooner).
-        ws = geometry.workspace
-        guess = (ws.center[0], ws.center[1], 0.0) if ws is not None else (0.0, 0.0, 0.0)
-        first = read_part_program(args.file, guess, options)
-        if first.error is not None:
-            raise first.error
-        empty = program_check.no_motion_problem(first)
-        if empty is not None:
-            raise errors.InputError(empty)
-        client = connect("pkm_run", streams=("state",))
+        # The client first: DDS discovery of the machine (0.1 s, or 2-3 s when the first
+        # announcements are missed) runs in the background while the program is parsed (a
+        # 100 000-line program: about 1.2 s). A bad line is still the error reported, also
+        # without ROS. Parsed from where the simulated machine starts; again below only when the
+        # machine is elsewhere.
+        try:
+            client = connect("pkm_run", streams=("state",))
+        except errors.RosEnvironmentError as missing:
+            client, ros_error = None, missing
+        try:
+            ws = geometry.workspace
+            guess = (ws.center[0], ws.center[1], 0.0) if ws is not None else (0.0, 0.0, 0.0)
+            first = read_part_program(args.file, guess, options)
+            if first.error is not None:
+                raise first.error
+            empty = program_check.no_motion_problem(first)
+            if empty is not None:
+                raise errors.InputError(empty)
+        except BaseException:
+            if client is not None:
+                client.close()
+            raise
+        if client is None:
+            raise ros_error
         try:
             wait_for_machine(client, 10.0)
             start = start_pose(client)

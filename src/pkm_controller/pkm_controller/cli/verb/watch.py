@@ -19,12 +19,14 @@ class WatchVerb(Verb):
     def add_arguments(self, parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--once", action="store_true", help="print one snapshot and exit")
         parser.add_argument("--rate", type=float, default=5.0, help="refresh rate, Hz")
-        parser.add_argument("--wait", type=float, default=3.0, help="seconds to gather data first (--once)")
+        parser.add_argument("--wait", type=float, default=5.0,
+                            help="--once: most seconds to wait for every node's diagnostics")
 
     def main(self, args: argparse.Namespace) -> int:
         from rich.console import Console
         from rich.live import Live
 
+        from pkm_controller import topics
         from pkm_controller.cli.api.client import connect
 
         client = connect("pkm_watch", aggregated=True)
@@ -35,10 +37,19 @@ class WatchVerb(Verb):
             console = Console()
             wide = console.width >= WIDE_TERMINAL_COLUMNS
             if args.once:
-                # Diagnostics come at ~1 Hz: gather a little before the snapshot.
-                client.wait_for(lambda: client.get("joints") is not None and len(client.diagnostics) >= 3,
-                                args.wait)
-                time.sleep(min(1.2, args.wait))
+                # Diagnostics come at ~1 Hz per node: wait (up to --wait) until each machine node
+                # has reported, and the aggregator has sent its tree if it runs; not for a count
+                # of statuses (one node alone publishes several).
+                snapshot_nodes = (topics.CONTROLLER_NODE, topics.WATCHDOG_NODE, topics.PLANT_NODE)
+
+                def complete() -> bool:
+                    reporting = {name.split(":", 1)[0] for name in list(client.diagnostics)}
+                    tree_due = topics.AGGREGATOR_NODE in client.node.get_node_names()
+                    return (client.get("joints") is not None
+                            and all(node in reporting for node in snapshot_nodes)
+                            and (bool(client.aggregated) or not tree_due))
+
+                client.wait_for(complete, args.wait)
                 console.print(render_tables(client, side_by_side=wide))
                 return 0 if client.get("joints") is not None else 1
             with Live(render_tables(client, wide), console=console, refresh_per_second=args.rate) as live:
