@@ -43,9 +43,9 @@ lock_hash=$(cd "$ROOT" && hash_files requirements.lock)
 
 # The venv holds only the pins of requirements.lock (the project itself is built into ros_ws/),
 # so the clones of one machine share one venv per lock: it is made once under PKM_VENV_CACHE
-# (default ~/.cache/pkm/venvs/<lock hash>) and .venv is a symlink to it. A fresh clone then
-# skips the minute of installing. PKM_VENV_CACHE=off keeps a venv inside the clone; a .venv that
-# is a directory (made so before) is kept and updated in place.
+# (default: ${XDG_CACHE_HOME:-~/.cache}/pkm/venvs), in <lock hash>/, and .venv is a symlink to
+# it. A fresh clone then skips the minute of installing. PKM_VENV_CACHE=off keeps a venv inside
+# the clone; a .venv that is a directory (made so before) is kept and updated in place.
 make_venv() {  # make_venv DIR: create DIR as a venv with the lock installed (or update it)
   local dir=$1 PY=${PKM_PYTHON:-python3}
   if ! "$PY" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null; then
@@ -66,7 +66,7 @@ make_venv() {  # make_venv DIR: create DIR as a venv with the lock installed (or
   echo "$lock_hash" > "$dir/.pkm-lock"
 }
 
-CACHE=${PKM_VENV_CACHE:-$HOME/.cache/pkm/venvs}
+CACHE=${PKM_VENV_CACHE:-${XDG_CACHE_HOME:-${HOME:-$ROOT}/.cache}/pkm/venvs}
 if [ -d "$VENV" ] && [ ! -L "$VENV" ] || [ "$CACHE" = off ]; then
   if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$VENV/.pkm-lock" 2>/dev/null)" != "$lock_hash" ]; then
     make_venv "$VENV"
