@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Idempotent setup of everything the project needs, run by `make`, `./pkm` and `.ci/run`:
 #   1. .venv with the exact pins of requirements.lock (skipped while the lock is unchanged);
-#   2. the repair of the ROS wheels' exported CMake paths (see ../shared/design/system.md);
+#   2. the repair of the ROS wheels' exported CMake paths (once per lock: .venv/.pkm-repaired);
 #   3. colcon build of pkm_interfaces and pkm_controller into ros_ws/ (skipped while the
 #      package sources are unchanged).
 # A second run does nothing but hash a few files. Pass -q to print only on work or failure.
@@ -98,7 +98,13 @@ fi
 VENV=$(readlink -f "$VENV")
 
 # --- 2. wheel CMake path repair (idempotent; rewrites only files that still name /opt/python) -
-"$VENV/bin/python" "$ROOT/scripts/repair_wheel_cmake.py" "$VENV" $([ "$QUIET" = 1 ] && echo --quiet)
+# Once per lock (0.2 s of every `./pkm` call otherwise): the stamp holds the lock's hash.
+if [ "$(cat "$VENV/.pkm-repaired" 2>/dev/null)" != "$lock_hash" ]; then
+  "$VENV/bin/python" "$ROOT/scripts/repair_wheel_cmake.py" "$VENV" $([ "$QUIET" = 1 ] && echo --quiet)
+  echo "$lock_hash" > "$VENV/.pkm-repaired"
+else
+  say "wheel CMake paths repaired"
+fi
 
 # --- 3. colcon build -----------------------------------------------------------------------
 src_files=$(cd "$ROOT" && find src/pkm_interfaces src/pkm_controller/package.xml src/pkm_controller/setup.py \
