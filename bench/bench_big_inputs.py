@@ -204,6 +204,16 @@ def bench_first_motion(geometry: Any, watchdog: Any, lines: int) -> dict[str, An
                     "starts), else twice (add parse_s); plus connecting to the machine"}
 
 
+def period_gaps(states: list[Any]) -> dict[str, float]:
+    """Gaps between the controller's period stamps of these ControllerStates (sent every period,
+    reliably, so a gap is a late period, not a lost sample)."""
+    stamps = [conversions.time_to_ns(s.header.stamp) for s in states]
+    gaps = sorted((b - a) * 1e-9 for a, b in itertools.pairwise(stamps))
+    return {"periods": len(stamps), "max_gap_ms": gaps[-1] * 1e3 if gaps else math.nan,
+            "p99_gap_ms": gaps[int(0.99 * (len(gaps) - 1))] * 1e3 if gaps else math.nan,
+            "gaps_over_2x": sum(1 for g in gaps if g > 2 * PERIOD_S)}
+
+
 def bench_live(count: int, timeout_s: float = 120.0) -> dict[str, Any]:
     from pkm_controller import topics
     from pkm_controller.machine_client import MachineClient
@@ -222,16 +232,6 @@ def bench_live(count: int, timeout_s: float = 120.0) -> dict[str, Any]:
                     "overruns": "step overruns [-]", "max_lateness_s": "max lateness [s]"}
             return {name: float(values[key]) for name, key in keys.items() if key in values}
 
-        def window(t0: float) -> dict[str, float]:
-            """Gaps between the controller's period stamps since t0 (ControllerState is sent every
-            period, reliably, so a gap is a late period, not a lost sample)."""
-            stamps = [conversions.time_to_ns(s.header.stamp) for s in client.since("state", t0)]
-            gaps = sorted((b - a) * 1e-9 for a, b in itertools.pairwise(stamps))
-            nominal = 0.002
-            return {"periods": len(stamps), "max_gap_ms": gaps[-1] * 1e3 if gaps else math.nan,
-                    "p99_gap_ms": gaps[int(0.99 * (len(gaps) - 1))] * 1e3 if gaps else math.nan,
-                    "gaps_over_2x": sum(1 for g in gaps if g > 2 * nominal)}
-
         def delta(after: dict[str, float], before: dict[str, float]) -> dict[str, float]:
             keys = ("periods", "skipped", "overruns")
             return {k: after[k] - before[k] for k in keys if k in after and k in before}
@@ -243,7 +243,7 @@ def bench_live(count: int, timeout_s: float = 120.0) -> dict[str, Any]:
         t_floor = time.monotonic()
         floor_before = loop_counters()
         time.sleep(floor_s)
-        floor = window(t_floor)
+        floor = period_gaps(client.since("state", t_floor))
         time.sleep(1.2)
         floor_counters = delta(loop_counters(), floor_before)
 
@@ -258,7 +258,7 @@ def bench_live(count: int, timeout_s: float = 120.0) -> dict[str, Any]:
                 and state.mode == 3
         ok = client.wait_for(accepted, timeout_s)
         taken_s = time.monotonic() - t0
-        intake = window(t0)
+        intake = period_gaps(client.since("state", t0))
         time.sleep(2.5)  # two diagnostics periods, so that the counters cover the intake
         after = loop_counters()
         client.send_setpoint(0.0, 0.0, 0.0)  # replace the long trajectory
@@ -282,19 +282,13 @@ def bench_live_program(lines: int, watch_s: float = 12.0) -> dict[str, Any]:
         if not client.wait_ready(15.0, keys=("state",)):
             return {"error": "no machine (start ./pkm up with the same ROS_DOMAIN_ID)"}
 
-        def gaps(states: list[Any]) -> dict[str, float]:
-            stamps = [conversions.time_to_ns(m.header.stamp) for m in states]
-            between = sorted((b - a) * 1e-9 for a, b in itertools.pairwise(stamps))
-            return {"periods": len(stamps), "max_gap_ms": between[-1] * 1e3 if between else math.nan,
-                    "gaps_over_2x": sum(1 for g in between if g > 2 * PERIOD_S)}
-
         with tempfile.TemporaryDirectory() as folder:
             path = Path(folder) / "big.ngc"
             path.write_text(cam_program(lines), encoding="utf-8")
             t_floor = time.monotonic()
             time.sleep(watch_s)
             t0 = time.monotonic()
-            floor = gaps(client.since("state", t_floor))
+            floor = period_gaps(client.since("state", t_floor))
             run = subprocess.Popen([pkm, "run", str(path), "--timeout", "600"], stdout=subprocess.PIPE,
                                    stderr=subprocess.STDOUT, text=True)
             # Moving: the first piece's intake is over and the trajectory runs (mode TRAJECTORY).
@@ -302,7 +296,7 @@ def bench_live_program(lines: int, watch_s: float = 12.0) -> dict[str, Any]:
                                      state.mode in (2, 3), 60.0)
             first_motion_s = time.monotonic() - t0 if moving else math.nan
             time.sleep(max(0.0, watch_s - (time.monotonic() - t0)))
-            during = gaps(client.since("state", t0))
+            during = period_gaps(client.since("state", t0))
             run.send_signal(signal.SIGINT)
             out, _ = run.communicate(timeout=60)
         subprocess.run([pkm, "resume"], capture_output=True, timeout=60)

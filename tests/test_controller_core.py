@@ -294,6 +294,11 @@ def test_a_stale_feedback_halt_latches_and_the_old_goal_is_not_resumed() -> None
     assert machine.run_until_arrived(10.0)
 
 
+def _largest_difference(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    """Largest joint difference (m) of two joint triples."""
+    return max(abs(p - q) for p, q in zip(a, b, strict=True))
+
+
 def test_after_a_cut_link_the_reference_takes_the_measured_pose_so_nothing_moves_by_itself() -> None:
     # Issue 9, several hosts: the plant, cut off, stops on its own command timeout away from the
     # controller's decelerated reference; when the link returns the axes must not move to it.
@@ -304,12 +309,12 @@ def test_after_a_cut_link_the_reference_takes_the_measured_pose_so_nothing_moves
     assert machine.plant_state is not None
     cut_off = machine.plant_state.true_positions
     reference = machine.states[-1].reference_joints
-    assert max(abs(a - b) for a, b in zip(cut_off, reference, strict=True)) > 1e-4  # they differ
+    assert _largest_difference(cut_off, reference) > 1e-4  # they differ
     machine.deliver_feedback = True
     machine.deliver_commands = True
     machine.run(1.0)
     after = machine.plant_state.true_positions
-    assert max(abs(a - b) for a, b in zip(after, cut_off, strict=True)) < 2.5e-6  # not one count
+    assert _largest_difference(after, cut_off) < 2.5e-6  # not one count
     last = machine.states[-1]
     assert last.reference_joints == pytest.approx(after, abs=2.5e-6)
     _assert_latched(last, "joint_states stale")
@@ -331,10 +336,10 @@ def test_no_joint_command_goes_out_while_the_feedback_is_stale() -> None:
     machine.run(0.5)
     assert machine.plant_state is not None
     # Not commanded, the plant stopped on its command timeout and stays where it stopped.
-    assert max(abs(a - b) for a, b in zip(machine.plant_state.true_positions, stopped, strict=True)) < 2.5e-6
+    assert _largest_difference(machine.plant_state.true_positions, stopped) < 2.5e-6
     machine.deliver_feedback = True
     machine.run(1.0)
-    assert max(abs(a - b) for a, b in zip(machine.plant_state.true_positions, stopped, strict=True)) < 2.5e-6
+    assert _largest_difference(machine.plant_state.true_positions, stopped) < 2.5e-6
     _assert_latched(machine.states[-1], "joint_states stale")
 
 

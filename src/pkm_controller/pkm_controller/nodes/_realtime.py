@@ -343,6 +343,8 @@ class BackgroundTake:
 
     def drain(self, limit: int) -> list[bytes]:
         """The oldest samples taken so far, at most limit (the rest stay for the next call)."""
+        if not self._taken:  # the usual period: nothing to copy, no lock to take
+            return []
         with self._lock:
             out, self._taken = self._taken[:limit], self._taken[limit:]
         return out

@@ -85,6 +85,25 @@ LOOP_STOP_TIMEOUT_S = 5.0
 2 ms, but a loaded 2-core host has descheduled a thread for 0.3 s."""
 
 
+def record_stop_signals() -> list[int]:
+    """Make SIGINT and SIGTERM only append to the returned list, which the caller's spin looks
+    at (use with rclpy.init(..., signal_handler_options=SignalHandlerOptions.NO)). The handler
+    takes no lock: anything that does can deadlock when the signal lands while this thread
+    holds it. rclpy's own handlers shut the context down at the signal and raise
+    KeyboardInterrupt at the next one."""
+    stop_requested: list[int] = []
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda received, _frame: stop_requested.append(received))
+    return stop_requested
+
+
+def ignore_stop_signals() -> None:
+    """From here on SIGINT and SIGTERM are ignored: a second Ctrl-C (a terminal and a process
+    manager, or `timeout`, both signal) must not cut the clean-up short."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
 def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None) -> None:
     """Run nodes in this process: one executor for their rare work (services, parameters,
     diagnostics), one ControlLoop stepping each node's period in the order given.
@@ -94,13 +113,9 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
     (SignalHandlerOptions.ALL) shut the context down at the signal, while the loop thread may be
     inside take_message or publish on it: 2 of 33 clean stops of `./pkm up` ended with a node
     exiting 1 and a traceback from take_message (issue 9)."""
-    stop_requested: list[int] = []
     rclpy.init(args=list(args) if args is not None else None,
                signal_handler_options=SignalHandlerOptions.NO)
-    # The handler only records the signal (anything that takes a lock can deadlock when the signal
-    # lands while this thread holds it); the spin below looks at it every SIGNAL_POLL_S.
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda received, _frame: stop_requested.append(received))
+    stop_requested = record_stop_signals()  # the spin below looks at it every SIGNAL_POLL_S
     nodes: list[Node] = []
     loop = None
     try:
@@ -116,10 +131,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        # A second Ctrl-C (a terminal and a process manager both signal) must not cut the
-        # clean-up short.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        ignore_stop_signals()
         if loop is not None and not loop.stop(LOOP_STOP_TIMEOUT_S):
             # Destroying what the thread still takes from is the race this order avoids: leave
             # without the clean-up rather than crash in it.

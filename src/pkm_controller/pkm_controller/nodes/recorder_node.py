@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import datetime
 import os
-import signal
 import sys
 import threading
 import time
@@ -38,7 +37,7 @@ from pkm_controller.bag import qos as bag_qos
 from pkm_controller.bag import schemas
 from pkm_controller.bag.writer import BagWriter
 from pkm_controller.nodes._realtime import TakenByLoop, never_called, take_each
-from pkm_controller.nodes._runner import PkmNode, declare_parameters
+from pkm_controller.nodes._runner import PkmNode, declare_parameters, ignore_stop_signals, record_stop_signals
 
 GRAPH_POLL_PERIOD_S = 0.5
 DRAIN_IDLE_SLEEP_S = 0.005
@@ -213,14 +212,11 @@ def main(args: list[str] | None = None, *, duration_s: float = 0.0, raise_errors
     """Run the recorder until SIGINT/SIGTERM (or for duration_s > 0 seconds); 0 when the bag
     was finalised. With raise_errors (the CLI), PkmError propagates instead of exit code 2.
 
-    The signal handlers only record the signal, as in `_runner.run_nodes`: with rclpy's own
-    (which shut the context down and then raise KeyboardInterrupt at the next signal), the
-    second SIGINT that a process manager and `timeout` both send could land before the clean-up
-    began, and `./pkm record` ended "interrupted" (130) with its bag still finalised."""
-    stop_requested: list[int] = []
+    The signals are only recorded (`_runner.record_stop_signals`, as `run_nodes` does): with
+    rclpy's own handlers the second SIGINT that a process manager and `timeout` both send could
+    land before the clean-up began, and `./pkm record` ended "interrupted" (130)."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda received, _frame: stop_requested.append(received))
+    stop_requested = record_stop_signals()
     node: RecorderNode | None = None
     code = 0
     try:
@@ -244,10 +240,7 @@ def main(args: list[str] | None = None, *, duration_s: float = 0.0, raise_errors
         print(f"pkm_recorder: error: {error}", file=sys.stderr, flush=True)
         code = 2
     finally:
-        # A second Ctrl-C (or `timeout` forwarding the group's SIGINT) must not abort the
-        # finalisation half-way: from here on the bag is closed whatever arrives.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        ignore_stop_signals()  # from here on the bag is closed whatever arrives
         if node is not None:
             try:
                 node.close()
