@@ -186,8 +186,7 @@ def bench_first_motion(geometry: Any, watchdog: Any, lines: int) -> dict[str, An
         parsed = time.perf_counter() - t0w
         refusal = check_path(program.steps, geometry, watchdog)
         checked = time.perf_counter() - t0w
-        runs = blended_runs(program.steps, first_points=FIRST_TRAJECTORY_POINTS)
-        first = runs[0]
+        first = next(blended_runs(program.steps, first_points=FIRST_TRAJECTORY_POINTS))
         data = cdr.encode_tool_trajectory(0, "pkm_base", [
             (round(i * WAYPOINT_TIME_STEP_S * 1e9), s.x, s.y, s.beta, s.feed) for i, s in enumerate(first)])
         core = _core(geometry, watchdog, controller_core.ControllerConfig().intake_points_per_period)

@@ -15,7 +15,7 @@ import time
 import pytest
 
 from conftest import ManagedProcess
-from pkm_controller import topics
+from pkm_controller import conversions, topics
 from pkm_controller.cli.api.exit_codes import EXIT_HALTED, EXIT_INTERRUPTED
 from pkm_controller.controller_core import ControllerMode
 from pkm_controller.machine import load_machine
@@ -151,6 +151,32 @@ def test_ctrl_c_on_move_or_run_halts_the_motion_it_started(at_centre, geometry, 
         assert f"interrupted ({signal.Signals(sig).name})" in proc.output()
         _assert_latched_and_still(client, "interrupted by the client")
         assert math.dist(client.get("state").reference_tool[:2], (x, y)) > 1e-3  # stopped on the way
+    finally:
+        proc.stop()
+
+
+def test_ctrl_c_on_run_before_its_first_move_sends_nothing(at_centre, geometry, tmp_path):
+    # A Ctrl-C while `run` parses and checks a long program, before any command, ends it and the
+    # program never starts (seen once on a loaded host with an earlier version: the signal was
+    # lost and the program ran).
+    client = at_centre
+    x, y = (1e3 * v for v in geometry.workspace.center)
+    program = tmp_path / "long.ngc"  # 300 000 lines: seconds of parsing and checking
+    program.write_text("G21 G90 G64 F1200\n" + "".join(f"G1 X{x + i % 2:.3f} Y{y:.3f}\n"
+                                                      for i in range(300_000)))
+    sent_before = conversions.time_to_ns(client.get("state").last_command_stamp)
+    proc = _cli(tmp_path, "run-early", "run", str(program), "--timeout", "100")
+    try:
+        # Its client comes first, then the parse: once its node is seen, the parse is under way.
+        assert client.wait_for(lambda: "pkm_run" in client.node.get_node_names(), 60.0), proc.output()
+        proc.send_signal(signal.SIGINT)
+        code = proc.popen.wait(40)
+        assert code == EXIT_INTERRUPTED, proc.output()
+        assert "interrupted" in proc.output()
+        t0 = now_ns(client)
+        time.sleep(2.0)
+        assert max_joint_motion(client, t0) < 2.5e-6
+        assert conversions.time_to_ns(client.get("state").last_command_stamp) == sent_before
     finally:
         proc.stop()
 

@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from pkm_controller import conversions, topics
+from pkm_controller import conversions, errors, topics
 from pkm_controller.controller_core import ControllerMode
 from pkm_controller.safety import CommandStatus
 
@@ -56,21 +56,17 @@ class MachineClient:
         /diagnostics_agg (1 Hz; the newest array's statuses by name in `aggregated`)."""
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import PoseStamped
-        from pkm_interfaces.msg import (
-            ControllerState,
-            PlantState,
-            SingularityMargins,
-            ToolSetpoint,
-            ToolTrajectory,
-        )
+        from pkm_interfaces.msg import ToolSetpoint, ToolTrajectory
         from rclpy.executors import SingleThreadedExecutor
-        from sensor_msgs.msg import JointState
-        from trajectory_msgs.msg import JointTrajectory
+        from rclpy.signals import SignalHandlerOptions
 
         self._rclpy = rclpy
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        # Signals stay Python's (KeyboardInterrupt; the CLI's halt_on_interrupt during motion), as
+        # in the nodes (_runner): rclpy's handler would take SIGINT at the C level and shut the
+        # context down under a client that may be about to send, and under load a Ctrl-C before
+        # the first move was once seen not to stop `./pkm run` (an earlier version).
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(name, context=self.context)
         self._lock = threading.Lock()
         self.latest: dict[str, Any] = {}
@@ -83,22 +79,11 @@ class MachineClient:
         self._service_clients: dict[str, Any] = {}  # prepared service clients, kept until close
         self.commands_sent = 0  # setpoints and trajectories published (or about to be)
         self._matched_at: dict[str, float] = {}  # topic -> monotonic time of the last full match
-        stream = conversions.qos_profile(topics.STREAM_QOS)
         command = conversions.qos_profile(topics.COMMAND_QOS)
         self.setpoint_pub = self.node.create_publisher(ToolSetpoint, topics.TOOL_SETPOINT.name, command)
         self.trajectory_pub = self.node.create_publisher(ToolTrajectory, topics.TOOL_TRAJECTORY.name, command)
-        for key, msg_type, topic in (
-                ("state", ControllerState, topics.CONTROLLER_STATE.name),
-                ("commanded", SingularityMargins, topics.MARGINS_COMMANDED.name),
-                ("measured", SingularityMargins, topics.MARGINS_MEASURED.name),
-                ("joints", JointState, topics.JOINT_STATES.name),
-                ("command", JointTrajectory, topics.JOINT_COMMANDS.name),
-                ("pose", PoseStamped, topics.TOOL_POSE.name)):
-            if key in streams:
-                self.node.create_subscription(msg_type, topic, self._store(key), stream)
-        if "plant" in streams:  # the plant's state, 10 Hz (PlantState.msg)
-            self.node.create_subscription(PlantState, topics.PLANT_STATE.name, self._store("plant"),
-                                          conversions.qos_profile(topics.PLANT_STATE.qos))
+        self._followed: set[str] = set()
+        self.follow(streams)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
                                       conversions.qos_profile(topics.DIAGNOSTICS.qos))
         if aggregated:
@@ -108,6 +93,34 @@ class MachineClient:
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
+
+    def follow(self, streams: Sequence[str]) -> None:
+        """Subscribe to these of ALL_STREAMS too (those already followed are kept). A client
+        that has CPU work to do before it needs a stream (`./pkm run` parsing and checking a
+        program) follows it afterwards: the node, and so the discovery of the machine, exists
+        from the start, while the 500 Hz callbacks begin only when they are read."""
+        from geometry_msgs.msg import PoseStamped
+        from pkm_interfaces.msg import ControllerState, PlantState, SingularityMargins
+        from sensor_msgs.msg import JointState
+        from trajectory_msgs.msg import JointTrajectory
+
+        unknown = [key for key in streams if key not in self.ALL_STREAMS]
+        if unknown:
+            raise errors.ConfigError(f"unknown stream(s) {', '.join(unknown)} "
+                                     f"(streams: {', '.join(self.ALL_STREAMS)})")
+        stream = conversions.qos_profile(topics.STREAM_QOS)
+        for key, msg_type, topic, qos in (
+                ("state", ControllerState, topics.CONTROLLER_STATE.name, stream),
+                ("commanded", SingularityMargins, topics.MARGINS_COMMANDED.name, stream),
+                ("measured", SingularityMargins, topics.MARGINS_MEASURED.name, stream),
+                ("joints", JointState, topics.JOINT_STATES.name, stream),
+                ("command", JointTrajectory, topics.JOINT_COMMANDS.name, stream),
+                ("pose", PoseStamped, topics.TOOL_POSE.name, stream),
+                ("plant", PlantState, topics.PLANT_STATE.name,  # 10 Hz (PlantState.msg)
+                 conversions.qos_profile(topics.PLANT_STATE.qos))):
+            if key in streams and key not in self._followed:
+                self.node.create_subscription(msg_type, topic, self._store(key), qos)
+                self._followed.add(key)
 
     def _spin(self) -> None:
         try:

@@ -31,6 +31,7 @@ default path mode is G61 (exact stop), as before arcs existed here.
 
 from __future__ import annotations
 
+import gc
 import math
 import re
 from collections.abc import Mapping
@@ -81,6 +82,11 @@ class ProgramStep(NamedTuple):
     ToolTrajectory message has no field for it: on the machine the controller's
     blend_tolerance parameter applies (the offline limiter honours it, see
     trajectory.waypoints_from_program)."""
+
+
+_new_step = tuple.__new__
+"""ProgramStep's own constructor without its Python-level __new__ (all fields given, in order):
+what the parser's loops use for the points of a long program (0.3 us a point instead of 0.6)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -230,6 +236,14 @@ _WORD = re.compile(r"([A-Z])([-+]?(?:\d+\.?\d*|\.\d+))")
 _WORDS = re.compile(r"(?:[A-Z][-+]?(?:\d+\.?\d*|\.\d+))+")
 _LETTER = re.compile(r"([A-Z])")
 _LINE_NUMBER = re.compile(r"\d+(?:\.\d+)?")
+_NUMBER = r"([-+]?+(?:\d++\.?+\d*+|\.\d++))"
+_PLAIN_LINE = re.compile(  # possessive: a number or a space once read is never given back
+    r"(?:N\d++(?:\.\d++)?+\s*+)?+(?:G(0?[0-3])\s*+)?+"
+    + "".join(rf"(?:{letter}{_NUMBER}\s*+)?+" for letter in "XYBIJRF"))
+"""The line most CAM programs are made of, as they write it: "[N..] [G0|G1|G2|G3] [X..] [Y..]
+[B..] [I..] [J..] [R..] [F..]", upper case, in this order, nothing else. Such a line is read
+without tokenising (execute_plain); any other line (and every error) the general way, with the
+same rules. A space inside a word ("X1 2.5") does not match, so it is read the general way."""
 
 # G codes by ten times their number (G61.1 -> 611) -> LinuxCNC modal group.
 _G_GROUPS: dict[int, int] = {
@@ -450,6 +464,53 @@ class _Interpreter:
         return code
 
     # ---- one line ------------------------------------------------------------------------
+
+    def execute_plain(self, number: int, text: str, match: re.Match[str]) -> bool:
+        """Run a line that matched _PLAIN_LINE; False (nothing done) when it needs the general
+        way: a line whose words the modal state makes special (no motion mode, arc words with
+        G0/G1, G93, no axis words) or that may be an error, which the general way reports."""
+        g_text, x, y, b, i, j, r, f = match.groups()
+        code = self.motion if g_text is None else _G_BY_TEXT[g_text]
+        if code is None or self.inverse_time or (x is None and y is None and b is None):
+            return False
+        if code == 20 or code == 30:
+            vals = {letter: value for letter, value in zip("XYBIJRF", match.groups()[1:], strict=True)
+                    if value is not None}
+            line_f = self._set_feed(number, vals) if f is not None else None
+            if g_text is not None:
+                self.motion = code
+            self._arc(number, text, code, vals, line_f)
+            return True
+        if i is not None or j is not None or r is not None:
+            return False
+        feed_number = self.feed_number if f is None else float(f)
+        if feed_number is None:
+            if code == 10:
+                return False
+        elif feed_number < 0.0 or (code == 10 and feed_number == 0.0):
+            return False
+        # The linear move of _linear and _target, inline: this is most of a CAM program's lines.
+        unit = self.unit
+        if self.incremental:
+            tx = self.x if x is None else self.x + float(x) * unit
+            ty = self.y if y is None else self.y + float(y) * unit
+            tb = self.beta if b is None else self.beta + math.radians(float(b))
+        else:
+            ox, oy, ob = self.offset
+            tx = self.x if x is None else float(x) * unit + ox
+            ty = self.y if y is None else float(y) * unit + oy
+            tb = self.beta if b is None else math.radians(float(b)) + ob
+        if code == 0:
+            self.steps.append(_new_step(ProgramStep, ("rapid", tx, ty, tb, 0.0, 0.0, number, text,
+                                                      self.blend, self.blend_tolerance)))
+        else:
+            assert feed_number is not None  # a G1 without a feed rate took the general way above
+            self.steps.append(_new_step(ProgramStep, ("move", tx, ty, tb, feed_number * unit / 60.0, 0.0,
+                                                      number, text, self.blend, self.blend_tolerance)))
+        self.feed_number = feed_number
+        self.motion = code
+        self.x, self.y, self.beta = tx, ty, tb
+        return True
 
     def execute(self, number: int, text: str, words: list[str]) -> bool:
         """Run the words of one line (letter, number text, letter, ...); True when the program
@@ -841,12 +902,12 @@ class _Interpreter:
         # when r1 != r2, ending exactly on the end point) and of the B motion.
         b0, db, dr, tolerance = self.beta, (eb - self.beta) / count, (r2 - r1) / count, self.blend_tolerance
         da = sweep / count
-        cos, sin, append, step = math.cos, math.sin, self.steps.append, ProgramStep
+        cos, sin, append, new = math.cos, math.sin, self.steps.append, _new_step
         for k in range(1, count):
             r, angle = r1 + dr * k, a0 + da * k
-            append(step("move", cx + r * cos(angle), cy + r * sin(angle), b0 + db * k, feed, 0.0, number,
-                        text, True, tolerance))
-        append(step("move", ex, ey, eb, feed, 0.0, number, text, self.blend, tolerance))
+            append(new(ProgramStep, ("move", cx + r * cos(angle), cy + r * sin(angle), b0 + db * k, feed,
+                                     0.0, number, text, True, tolerance)))
+        append(ProgramStep("move", ex, ey, eb, feed, 0.0, number, text, self.blend, tolerance))
         self.x, self.y, self.beta = ex, ey, eb
 
     def result(self, lines: int, error: PartProgramError | None) -> ParsedProgram:
@@ -861,6 +922,19 @@ def interpret_gcode(text: str, source: str = "<gcode>", start_pose: Vec3 = (0.0,
     as `ParsedProgram.error` (a PartProgramError naming the line and the word), with the steps
     before it. See parse_gcode for the raising form."""
     options = options or GcodeOptions()
+    # The parse makes one tuple per point and no reference cycles: the cyclic garbage collector,
+    # which would run every 700 new tuples and walk every one made so far, has nothing to find
+    # (off, a 100 000-line program reads in 0.6 s instead of 0.95 s).
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        return _interpret(text, source, start_pose, options)
+    finally:
+        if collecting:
+            gc.enable()
+
+
+def _interpret(text: str, source: str, start_pose: Vec3, options: GcodeOptions) -> ParsedProgram:
     interpreter = _Interpreter(source, start_pose, options)
     lines = text.splitlines()
     percent_open = False  # the file opened with a '%' line: the next one ends it
@@ -888,6 +962,9 @@ def interpret_gcode(text: str, source: str = "<gcode>", start_pose: Vec3 = (0.0,
                     skipped += 1
                     continue
                 stripped = stripped[1:]
+            plain = _PLAIN_LINE.fullmatch(stripped)
+            if plain is not None and interpreter.execute_plain(number, raw, plain):
+                continue
             if "(" in stripped or ")" in stripped:
                 words: list[str] = []
                 for chunk in _comment_free_chunks(stripped, source, number):
@@ -899,7 +976,7 @@ def interpret_gcode(text: str, source: str = "<gcode>", start_pose: Vec3 = (0.0,
             if words[0] == "O" or (words[0] == "N" and len(words) > 2 and words[2] == "O"):
                 raise interpreter.fail(number, "O-words (subroutines and flow control) are not "
                                                "supported")
-            if interpreter.execute(number, raw.rstrip("\n"), words):
+            if interpreter.execute(number, raw, words):
                 ended = True
                 break
         if not ended:

@@ -16,7 +16,7 @@ import itertools
 import math
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any
 
 from pkm_controller import errors
@@ -53,30 +53,29 @@ _WATCH_PERIOD_S = 0.02
 
 
 def blended_runs(steps: Sequence[ProgramStep], max_points: int = MAX_TRAJECTORY_POINTS,
-                 first_points: int | None = None) -> list[list[ProgramStep]]:
-    """Split a program into runs: a dwell or a pause alone; else moves up to and including the
-    first one that does not blend into the next (G61; an arc's inner points always blend), so that
-    each run of G64 moves (or of an arc's segments) is one trajectory of at most max_points; the
-    program's first run of moves at most first_points (None: max_points)."""
-    runs: list[list[ProgramStep]] = []
+                 first_points: int | None = None) -> Iterator[list[ProgramStep]]:
+    """Split a program into runs, one after another (a generator: the first run is ready before
+    the rest of a long program is split): a dwell or a pause alone; else moves up to and
+    including the first one that does not blend into the next (G61; an arc's inner points always
+    blend), so that each run of G64 moves (or of an arc's segments) is one trajectory of at most
+    max_points; the program's first run of moves at most first_points (None: max_points)."""
     current: list[ProgramStep] = []
     limit = max_points if first_points is None else min(first_points, max_points)
     for step in steps:
         if step.kind in ("dwell", "pause"):
             if current:
-                runs.append(current)
+                yield current
                 limit = max_points
                 current = []
-            runs.append([step])
+            yield [step]
             continue
         current.append(step)
         if not step.blend or len(current) >= limit:
             limit = max_points
-            runs.append(current)
+            yield current
             current = []
     if current:
-        runs.append(current)
-    return runs
+        yield current
 
 
 def _run_label(run: list[ProgramStep]) -> str:

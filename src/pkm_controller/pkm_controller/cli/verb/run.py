@@ -9,10 +9,14 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pkm_controller import errors
 from pkm_controller.cli.api.exit_codes import EXIT_INPUT, EXIT_USAGE
 from pkm_controller.cli.verb import Verb
+
+if TYPE_CHECKING:
+    from pkm_controller.machine_client import MachineClient
 
 DEFAULT_CHORD_TOLERANCE_MM = 0.01
 """Default of `run --chord-tolerance-mm` (part_program.DEFAULT_CHORD_TOLERANCE, in mm)."""
@@ -54,64 +58,77 @@ class RunVerb(Verb):
                             help="run lines that start with '/' (block delete off)")
 
     def main(self, args: argparse.Namespace) -> int:
-        from pkm_controller import program_check
-        from pkm_controller.cli.api.client import connect, halt_on_interrupt, wait_for_machine
-        from pkm_controller.cli.api.program import controller_limits, pause_for_user, run_program, start_pose
-        from pkm_controller.machine import load_machine, load_work_offsets
-        from pkm_controller.part_program import GcodeOptions, read_part_program
-
         if args.json and not args.dry_run:
             print("pkm run: error: --json needs --dry-run", file=sys.stderr)
             return EXIT_USAGE
         if not Path(args.file).is_file():
             raise errors.InputError(f"{args.file}: no such file")
-        machine_file = args.machine or None
-        geometry = load_machine(machine_file)
-        options = GcodeOptions(ignore_z=args.ignore_z, chord_tolerance=args.chord_tolerance_mm * 1e-3,
-                               block_delete=not args.no_block_delete,
-                               work_offsets=load_work_offsets(machine_file))
-        limiter, watchdog = controller_limits(geometry.thresholds)
-        if args.dry_run:
-            ws = geometry.workspace
-            start = (tuple(args.start) if args.start is not None
-                     else (ws.center[0], ws.center[1], 0.0) if ws is not None else (0.0, 0.0, 0.0))
-            program = read_part_program(args.file, start, options)
-            report = program_check.dry_run(program, geometry, watchdog, limiter, start)
-            print(json.dumps(report.as_json()) if args.json else program_check.format_report(report))
-            return 0 if report.ok else EXIT_INPUT
-        # The client first: DDS discovery of the machine (0.1 s, or 2-3 s when the first
-        # announcements are missed) runs in the background while the program is parsed (a
-        # 100 000-line program: about 1.2 s). A bad line is still the error reported, also
-        # without ROS. Parsed from where the simulated machine starts; again below only when the
-        # machine is elsewhere.
+        # The client first, following no stream yet: DDS discovery of the machine (0.3-1 s) runs
+        # in the background while this process imports, reads the machine file, and parses and
+        # checks the program (a 100 000-line program: about 0.6 s of CPU), and the controller
+        # state's 500 Hz callbacks, which slowed that work down by a third to a half on a loaded
+        # host, start only after it. A bad line is still the error reported, also without ROS.
+        client: MachineClient | None = None
+        ros_error: errors.RosEnvironmentError | None = None
+        if not args.dry_run:
+            from pkm_controller.cli.api.client import connect
+
+            try:
+                client = connect("pkm_run", streams=())
+            except errors.RosEnvironmentError as missing:
+                ros_error = missing
         try:
-            client = connect("pkm_run", streams=("state",))
-        except errors.RosEnvironmentError as missing:
-            client, ros_error = None, missing
-        try:
+            from pkm_controller import program_check
+            from pkm_controller.cli.api.program import controller_limits
+            from pkm_controller.machine import load_machine, load_work_offsets
+            from pkm_controller.part_program import GcodeOptions, read_part_program
+
+            machine_file = args.machine or None
+            geometry = load_machine(machine_file)
+            options = GcodeOptions(ignore_z=args.ignore_z, chord_tolerance=args.chord_tolerance_mm * 1e-3,
+                                   block_delete=not args.no_block_delete,
+                                   work_offsets=load_work_offsets(machine_file))
+            limiter, watchdog = controller_limits(geometry.thresholds)
             ws = geometry.workspace
-            guess = (ws.center[0], ws.center[1], 0.0) if ws is not None else (0.0, 0.0, 0.0)
+            centre = (ws.center[0], ws.center[1], 0.0) if ws is not None else (0.0, 0.0, 0.0)
+            if args.dry_run:
+                start = tuple(args.start) if args.start is not None else centre
+                program = read_part_program(args.file, start, options)
+                report = program_check.dry_run(program, geometry, watchdog, limiter, start)
+                print(json.dumps(report.as_json()) if args.json else program_check.format_report(report))
+                return 0 if report.ok else EXIT_INPUT
+            # Parsed and checked from where the simulated machine starts; again below only when
+            # the machine is elsewhere.
+            guess = centre
             first = read_part_program(args.file, guess, options)
             if first.error is not None:
                 raise first.error
             empty = program_check.no_motion_problem(first)
             if empty is not None:
                 raise errors.InputError(empty)
+            first_refusal = program_check.check_path(first.steps, geometry, watchdog)
         except BaseException:
             if client is not None:
                 client.close()
             raise
         if client is None:
+            assert ros_error is not None
             raise ros_error
+        from pkm_controller.cli.api.client import halt_on_interrupt, wait_for_machine
+        from pkm_controller.cli.api.program import pause_for_user, run_program, start_pose
+
         try:
+            client.follow(("state",))  # the machine is discovered by now: its state follows in ms
             wait_for_machine(client, 10.0)
             start = start_pose(client)
-            same = all(abs(a - b) <= SAME_START_TOLERANCE for a, b in zip(start, guess, strict=True))
-            program = first if same else read_part_program(args.file, start, options)
-            if program.error is not None:
-                raise program.error
+            if all(abs(a - b) <= SAME_START_TOLERANCE for a, b in zip(start, guess, strict=True)):
+                program, refusal = first, first_refusal
+            else:
+                program = read_part_program(args.file, start, options)
+                if program.error is not None:
+                    raise program.error
+                refusal = program_check.check_path(program.steps, geometry, watchdog)
             steps = list(program.steps)
-            refusal = program_check.check_path(steps, geometry, watchdog)
             if refusal is not None:
                 print(f"line {refusal.step.line} ({refusal.step.text.strip()}): refused before motion: "
                       f"{refusal.message}")
