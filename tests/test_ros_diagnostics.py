@@ -205,7 +205,8 @@ def test_a_silent_node_goes_stale_in_the_aggregated_tree(machine):
         inputs = client.aggregated["/PKM/Watchdog/inputs"]
     # "no update for 5.4 s (timeout 5 s): is node 'pkm_watchdog' running? last message: ..."
     match = re.search(r"no update for ([0-9.]+) s \(timeout 5 s\)", inputs.message)
-    assert match and float(match.group(1)) > 5.0, inputs.message
+    # Stale once the age exceeds the timeout; the message rounds the age to 0.1 s (5.04 -> "5.0").
+    assert match and float(match.group(1)) >= 5.0, inputs.message
     assert "pkm_watchdog" in inputs.message
     assert level("/PKM") == 2  # a stale group counts as an error while others are fresh
     assert level("/PKM/Plant/axes") < 3
