@@ -167,7 +167,8 @@ def test_ctrl_c_on_run_before_its_first_move_sends_nothing(at_centre, geometry, 
     sent_before = conversions.time_to_ns(client.get("state").last_command_stamp)
     proc = _cli(tmp_path, "run-early", "run", str(program), "--timeout", "100")
     try:
-        # Its client comes first, then the parse: once its node is seen, the parse is under way.
+        # Its client comes first, then the parse: once its node is seen, the client is being made
+        # or the program parsed; either way nothing has been sent.
         assert client.wait_for(lambda: "pkm_run" in client.node.get_node_names(), 60.0), proc.output()
         proc.send_signal(signal.SIGINT)
         code = proc.popen.wait(40)

@@ -8,6 +8,7 @@ exit codes of `cli/api/exit_codes.py`, in one place.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -85,6 +86,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(verb.main(args))
     except KeyboardInterrupt:
+        # A second signal must not cut this short: Ctrl-C reaches every process of the group, and
+        # a wrapper such as timeout(1) forwards its own copy (seen in CI: exit by SIGINT, -2).
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except errors.Interrupted as error:
