@@ -104,13 +104,11 @@ def test_rate_sets_the_period_of_the_whole_machine(spawn):
 
     up = spawn([*UP, "--rate", "1000", "--no-record"], timeout_s=90, name="up_rate")
     assert wait_for(lambda: "machine up" in up.output() or not up.running(), 45.0), up.output()
-    # One stream at a time: a Python client taking three 1 kHz streams at once falls behind on a
-    # starved host and drops samples, which would read as a slower machine (seen in CI).
-    for key in ("state", "joints", "measured"):
-        with MachineClient("rate_test_client", streams=(key,)) as client:
-            assert client.wait_ready(15.0, keys=(key,))
-            start = time.monotonic()
-            time.sleep(2.0)
+    with MachineClient("rate_test_client", streams=("state", "joints", "measured")) as client:
+        assert client.wait_ready(15.0)
+        start = time.monotonic()
+        time.sleep(2.0)
+        for key in ("state", "joints", "measured"):
             stamps = [conversions.time_to_ns(m.header.stamp) for m in client.since(key, start)]
             spacing = statistics.median(b - a for a, b in itertools.pairwise(stamps))
             assert abs(spacing - 1_000_000) < 100_000, (key, spacing)
