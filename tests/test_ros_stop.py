@@ -168,7 +168,9 @@ def test_ctrl_c_on_run_before_its_first_move_sends_nothing(at_centre, geometry, 
     proc = _cli(tmp_path, "run-early", "run", str(program), "--timeout", "100")
     try:
         # Its client comes first, then the parse: once its node is seen, the client is being made
-        # or the program parsed; either way nothing has been sent.
+        # or the program parsed; either way nothing has been sent. The process runs under
+        # timeout(1), which passes the child a second SIGINT: it must end with 130, neither by
+        # the signal (-2) nor by an abort of the middleware at exit (-6, a client closed halfway).
         assert client.wait_for(lambda: "pkm_run" in client.node.get_node_names(), 60.0), proc.output()
         proc.send_signal(signal.SIGINT)
         code = proc.popen.wait(40)

@@ -25,7 +25,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "pkm = pkm_controller.cli.main:main",
+            "pkm = pkm_controller.cli.main:program_main",
             "controller = pkm_controller.nodes.controller_node:main",
             "watchdog = pkm_controller.nodes.watchdog_node:main",
             "plant = pkm_controller.nodes.plant_node:main",

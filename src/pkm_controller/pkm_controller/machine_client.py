@@ -66,33 +66,43 @@ class MachineClient:
         # in the nodes (_runner): rclpy's handler would take SIGINT at the C level and shut the
         # context down under a client that may be about to send, and under load a Ctrl-C before
         # the first move was once seen not to stop `./pkm run` (an earlier version).
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(name, context=self.context)
-        self._lock = threading.Lock()
-        self.latest: dict[str, Any] = {}
-        self.history: dict[str, collections.deque[tuple[float, Any]]] = {
-            key: collections.deque(maxlen=history)
-            for key in self.ALL_STREAMS}
-        self.diagnostics: dict[str, Any] = {}
-        self.aggregated: dict[str, Any] = {}  # the newest /diagnostics_agg array, by status name
-        self._listeners: list[Callable[[str, Any], None]] = []
-        self._service_clients: dict[str, Any] = {}  # prepared service clients, kept until close
-        self.commands_sent = 0  # setpoints and trajectories published (or about to be)
-        self._matched_at: dict[str, float] = {}  # topic -> monotonic time of the last full match
-        command = conversions.qos_profile(topics.COMMAND_QOS)
-        self.setpoint_pub = self.node.create_publisher(ToolSetpoint, topics.TOOL_SETPOINT.name, command)
-        self.trajectory_pub = self.node.create_publisher(ToolTrajectory, topics.TOOL_TRAJECTORY.name, command)
-        self._followed: set[str] = set()
-        self.follow(streams)
-        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
-                                      conversions.qos_profile(topics.DIAGNOSTICS.qos))
-        if aggregated:
-            self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS_AGG.name, self._on_aggregated,
+        # A Ctrl-C (KeyboardInterrupt) can land anywhere in here, before the caller holds the
+        # client to close it: close it here then. A spin thread left in rclpy's wait is ended by
+        # the interpreter's exit inside C++ frames, which aborts the process ("terminate called
+        # without an active exception", exit -6 instead of 130).
+        try:
+            rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+            self.node = rclpy.create_node(name, context=self.context)
+            self._lock = threading.Lock()
+            self.latest: dict[str, Any] = {}
+            self.history: dict[str, collections.deque[tuple[float, Any]]] = {
+                key: collections.deque(maxlen=history)
+                for key in self.ALL_STREAMS}
+            self.diagnostics: dict[str, Any] = {}
+            self.aggregated: dict[str, Any] = {}  # the newest /diagnostics_agg array, by status name
+            self._listeners: list[Callable[[str, Any], None]] = []
+            self._service_clients: dict[str, Any] = {}  # prepared service clients, kept until close
+            self.commands_sent = 0  # setpoints and trajectories published (or about to be)
+            self._matched_at: dict[str, float] = {}  # topic -> monotonic time of the last full match
+            command = conversions.qos_profile(topics.COMMAND_QOS)
+            self.setpoint_pub = self.node.create_publisher(ToolSetpoint, topics.TOOL_SETPOINT.name, command)
+            self.trajectory_pub = self.node.create_publisher(ToolTrajectory, topics.TOOL_TRAJECTORY.name,
+                                                             command)
+            self._followed: set[str] = set()
+            self.follow(streams)
+            self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
                                           conversions.qos_profile(topics.DIAGNOSTICS.qos))
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
+            if aggregated:
+                self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS_AGG.name,
+                                              self._on_aggregated,
+                                              conversions.qos_profile(topics.DIAGNOSTICS.qos))
+            self.executor = SingleThreadedExecutor(context=self.context)
+            self.executor.add_node(self.node)
+            self._thread = threading.Thread(target=self._spin, daemon=True)
+            self._thread.start()
+        except BaseException:
+            self.close()
+            raise
 
     def follow(self, streams: Sequence[str]) -> None:
         """Subscribe to these of ALL_STREAMS too (those already followed are kept). A client
@@ -153,10 +163,17 @@ class MachineClient:
         self._listeners.append(listener)
 
     def close(self) -> None:
+        """Shut the context down, wait for the spin thread, destroy the node. Also the path of a
+        constructor that was interrupted, with any of them not made yet: a spin thread still in
+        rclpy's wait when the interpreter exits aborts it at exit."""
         self._rclpy.try_shutdown(context=self.context)
-        self._thread.join(2.0)
-        with contextlib.suppress(Exception):  # already gone with the context
-            self.node.destroy_node()
+        thread = getattr(self, "_thread", None)
+        if thread is not None and thread.ident is not None:
+            thread.join(2.0)
+        node = getattr(self, "node", None)
+        if node is not None:
+            with contextlib.suppress(Exception):  # already gone with the context
+                node.destroy_node()
 
     def __enter__(self) -> MachineClient:
         return self

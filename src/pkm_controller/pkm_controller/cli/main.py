@@ -11,6 +11,7 @@ import argparse
 import signal
 import sys
 from collections.abc import Sequence
+from types import FrameType
 
 from pkm_controller import errors
 from pkm_controller.cli.api.exit_codes import (
@@ -74,6 +75,31 @@ def build_parser(verbs: Sequence[Verb]) -> argparse.ArgumentParser:
     return parser
 
 
+def ignore_stop_signals() -> None:
+    """Ignore SIGINT and SIGTERM from now on. After the first one the process is already on its
+    way out (closing its client, halting the machine, printing why); a second one would cut
+    that short. It comes: Ctrl-C reaches every process of the group, and timeout(1) sends the
+    child its own copy as well as the one it forwards (seen in CI: an exit by SIGINT, -2, or an
+    abort, -6, when it landed while the client's spin thread was being joined)."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+
+
+def _interrupt_once(signum: int, frame: FrameType | None) -> None:
+    """The SIGINT handler of the program: Python's KeyboardInterrupt, once."""
+    ignore_stop_signals()
+    raise KeyboardInterrupt
+
+
+def program_main() -> int:
+    """`./pkm` as a program (the console script and `python -m`): main() with a Ctrl-C that
+    raises KeyboardInterrupt once. Not set when SIGINT was ignored at start (a background job
+    of a shell script), nor when main() is called inside another program (the tests)."""
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _interrupt_once)
+    return main()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     verbs = discover_verbs()
     parser = build_parser(verbs)
@@ -86,10 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(verb.main(args))
     except KeyboardInterrupt:
-        # A second signal must not cut this short: Ctrl-C reaches every process of the group, and
-        # a wrapper such as timeout(1) forwards its own copy (seen in CI: exit by SIGINT, -2).
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
+        ignore_stop_signals()  # a second one must not cut the message short
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except errors.Interrupted as error:
@@ -103,4 +126,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(program_main())

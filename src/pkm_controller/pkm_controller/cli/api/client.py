@@ -92,9 +92,11 @@ def halt_on_interrupt(client: MachineClient, what: str) -> Iterator[None]:
     signals = (signal.SIGINT, signal.SIGTERM)
     client.prepare_service(topics.CONTROLLER_INTERRUPT[0])  # discovered now, not at Ctrl-C
     previous = {sig: signal.signal(sig, on_signal) for sig in signals}
+    interrupted = False
     try:
         yield
     except (_Signalled, KeyboardInterrupt) as interrupt:
+        interrupted = True
         for sig in signals:
             signal.signal(sig, signal.SIG_IGN)
         name = interrupt.name if isinstance(interrupt, _Signalled) else "SIGINT"
@@ -108,8 +110,9 @@ def halt_on_interrupt(client: MachineClient, what: str) -> Iterator[None]:
                 f"{INTERRUPT_HALT_TIMEOUT_S:g} s: run ./pkm halt") from None
         raise errors.Interrupted(f"{what}: interrupted ({name}): {response.message}") from None
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        if not interrupted:  # once signalled the process is on its way out: further ones stay ignored
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
 
 
 def print_service_result(what: str, response: Any) -> int:
