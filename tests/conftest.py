@@ -7,6 +7,8 @@ inherits them. Every process is started under `timeout` and stopped by its PID (
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import os
 import signal
 import subprocess
@@ -34,6 +36,27 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_LOCALHOST_ONLY", None)
 
 
+_PROCESS_MARK = "PKM_TEST_PROCESS"
+_process_numbers = itertools.count(1)
+
+
+def _processes_marked(mark: str) -> list[int]:
+    """PIDs of the live processes whose environment holds `mark` (NAME=value); zombies, whose
+    environment is gone, are not listed."""
+    needle = b"\0" + mark.encode() + b"\0"
+    found = []
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry.name}/environ", "rb") as environ:
+                if needle in b"\0" + environ.read() + b"\0":
+                    found.append(int(entry.name))
+        except OSError:  # gone meanwhile, or not ours to read
+            continue
+    return found
+
+
 class ManagedProcess:
     """A child process under a hard timeout, stopped by PID (its whole process group)."""
 
@@ -47,9 +70,15 @@ class ManagedProcess:
         # it must leave room for a graceful shutdown of a launcher and its bag (several seconds
         # on a loaded 2-core machine).
         full = ["timeout", "--signal=INT", "--kill-after=20", str(int(timeout_s)), *self.argv]
+        # Every process it starts inherits this mark, also those in sessions of their own (the
+        # launcher's nodes), which a signal to this group does not reach and which outlive a
+        # launcher killed at the end of stop(): stop() finds them by it.
+        self._mark = f"{_PROCESS_MARK}={os.getpid()}-{next(_process_numbers)}"
+        child_env = dict(env if env is not None else os.environ)
+        child_env[_PROCESS_MARK] = self._mark.split("=", 1)[1]
         self.popen = subprocess.Popen(
-            full, stdout=self._log, stderr=subprocess.STDOUT, cwd=cwd,
-            env=env if env is not None else os.environ.copy(), start_new_session=True,
+            full, stdout=self._log, stderr=subprocess.STDOUT, cwd=cwd, env=child_env,
+            start_new_session=True,
         )
         self.pid = self.popen.pid
 
@@ -74,8 +103,20 @@ class ManagedProcess:
                 self.popen.wait(wait_s)
             except subprocess.TimeoutExpired:
                 continue
+        self._stop_descendants()
         self._log.close()
         return self.popen.poll()
+
+    def _stop_descendants(self, grace_s: float = 10.0) -> None:
+        """Wait for every process still carrying this process's mark to end (a launcher's nodes
+        shut down after it), then SIGKILL what is left by PID: no node of one test runs on into
+        the next one's machine."""
+        deadline = time.monotonic() + grace_s
+        while (left := _processes_marked(self._mark)) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        for pid in left:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
 
     def output(self) -> str:
         self._log.flush()

@@ -359,17 +359,28 @@ def test_a_signal_halts_once_a_command_was_sent_and_exits_interrupted(sig: int) 
     from pkm_controller import errors
     from pkm_controller.cli.api.client import halt_on_interrupt
 
-    client = _InterruptibleClient(commands_sent=1)
-    before = signal.getsignal(sig)
-    with pytest.raises(errors.Interrupted, match=rf"interrupted \({signal.Signals(sig).name}\): halted"), \
-            halt_on_interrupt(client, "move"):  # type: ignore[arg-type]
+    stop_signals = (signal.SIGINT, signal.SIGTERM)
+    before = {s: signal.getsignal(s) for s in stop_signals}
+    try:
+        client = _InterruptibleClient(commands_sent=1)
+        with halt_on_interrupt(client, "move"):  # type: ignore[arg-type]
+            pass
+        assert {s: signal.getsignal(s) for s in stop_signals} == before  # no signal: handlers restored
+        halted = rf"interrupted \({signal.Signals(sig).name}\): halted"
+        with pytest.raises(errors.Interrupted, match=halted), \
+                halt_on_interrupt(client, "move"):  # type: ignore[arg-type]
+            os.kill(os.getpid(), sig)
+            time.sleep(5.0)  # the handler raises at once
+        assert client.interrupts == 1 and client.prepared == ["/pkm_controller/interrupt"] * 2
+        # Signalled, the process is on its way out: a second signal (timeout(1) sends one) is ignored.
+        assert all(signal.getsignal(s) == signal.SIG_IGN for s in stop_signals)
         os.kill(os.getpid(), sig)
-        time.sleep(5.0)  # the handler raises at once
-    assert client.interrupts == 1 and client.prepared == ["/pkm_controller/interrupt"]
-    assert signal.getsignal(sig) == before  # the handlers are restored
-    idle = _InterruptibleClient(commands_sent=0)
-    with pytest.raises(errors.Interrupted, match="before any command was sent"), \
-            halt_on_interrupt(idle, "run"):  # type: ignore[arg-type]
-        os.kill(os.getpid(), sig)
-        time.sleep(5.0)
-    assert idle.interrupts == 0
+        idle = _InterruptibleClient(commands_sent=0)
+        with pytest.raises(errors.Interrupted, match="before any command was sent"), \
+                halt_on_interrupt(idle, "run"):  # type: ignore[arg-type]
+            os.kill(os.getpid(), sig)
+            time.sleep(5.0)
+        assert idle.interrupts == 0
+    finally:
+        for s, handler in before.items():
+            signal.signal(s, handler)

@@ -8,7 +8,6 @@ import itertools
 import os
 import re
 import signal
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -97,21 +96,50 @@ def test_single_process_machine_moves_and_stops_cleanly(spawn):
     assert not [name for name, pid in pids.items() if _alive(pid)]
 
 
+LOOP_DIAGNOSTICS = {"controller": "pkm_controller: control loop", "plant": "pkm_plant: servo loop",
+                    "watchdog": "pkm_watchdog: inputs"}
+"""The diagnostic status of each machine loop, with its period counters."""
+
+
+def _loop_periods(status) -> int:
+    """Periods a loop has been through, run or skipped, from its diagnostic status."""
+    values = {kv.key: kv.value for kv in status.values}
+    return int(values["periods [-]"]) + int(values["periods skipped [-]"])
+
+
 def test_rate_sets_the_period_of_the_whole_machine(spawn):
-    """`./pkm up --rate 1000`: the controller's commands and state, the plant's joint states and the
-    watchdog's margins all come once per millisecond (median spacing of their header stamps)."""
+    """`./pkm up --rate 1000`: every loop of the machine goes through 1000 periods a second (its
+    own counters, on /diagnostics), and the controller's state, the plant's joint states and the
+    watchdog's margins come 1 ms apart (header stamps). The counters decide the rate: a Python
+    client taking three 1 kHz streams on a loaded 2-core host drops most of their samples (in
+    CI: a median spacing of 2-4 ms), so the streams only have to show many samples 1 ms apart."""
     from pkm_controller import conversions
 
     up = spawn([*UP, "--rate", "1000", "--no-record"], timeout_s=90, name="up_rate")
     assert wait_for(lambda: "machine up" in up.output() or not up.running(), 45.0), up.output()
     with MachineClient("rate_test_client", streams=("state", "joints", "measured")) as client:
         assert client.wait_ready(15.0)
+        assert client.wait_for(lambda: all(client.diagnostic(n) for n in LOOP_DIAGNOSTICS.values()), 10.0)
         start = time.monotonic()
-        time.sleep(2.0)
+        seen = {node: client.diagnostic(name) for node, name in LOOP_DIAGNOSTICS.items()}
+        arrivals: dict[str, list] = {node: [] for node in LOOP_DIAGNOSTICS}
+        while time.monotonic() - start < 4.5:  # about 4 updates of each (1 Hz), timed on arrival
+            for node, name in LOOP_DIAGNOSTICS.items():
+                if (status := client.diagnostic(name)) is not seen[node]:
+                    seen[node] = status
+                    arrivals[node].append((time.monotonic(), status))
+            time.sleep(0.002)
+        for node, timed in arrivals.items():
+            assert len(timed) >= 3, (node, "diagnostics did not update")
+            (t0, s0), (t1, s1) = timed[0], timed[-1]
+            rate = (_loop_periods(s1) - _loop_periods(s0)) / (t1 - t0)
+            assert abs(rate - 1000.0) < 50.0, (node, f"{rate:.0f} periods/s")
         for key in ("state", "joints", "measured"):
             stamps = [conversions.time_to_ns(m.header.stamp) for m in client.since(key, start)]
-            spacing = statistics.median(b - a for a, b in itertools.pairwise(stamps))
-            assert abs(spacing - 1_000_000) < 100_000, (key, spacing)
+            assert len(stamps) > 100, (key, len(stamps))
+            spacings = [b - a for a, b in itertools.pairwise(stamps)]
+            # At 500 Hz only a wake-up after a late one comes 1 ms after it: seldom, not 20 times.
+            assert sum(0.8e6 < d < 1.2e6 for d in spacings) >= 20, (key, "few samples 1 ms apart")
     up.send_signal(signal.SIGINT)
     up.popen.wait(40)
     assert up.popen.returncode == 0, up.output()

@@ -22,7 +22,10 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 @pytest.fixture(scope="module")
 def machine(tmp_path_factory):
-    with machine_and_client(tmp_path_factory.mktemp("machine"), "test_client") as running:
+    # Only the streams these tests read: each is 500-1000 Hz of Python callbacks, and a client
+    # taking all seven on a loaded 2-core host drops samples (and takes CPU from the machine).
+    with machine_and_client(tmp_path_factory.mktemp("machine"), "test_client",
+                            streams=("state", "joints", "pose")) as running:
         yield running
 
 

@@ -50,6 +50,7 @@ def machine(tmp_path_factory):
     strict.write_text(dump_machine(replace(
         default, safety=replace(default.safety, following_error_limit=CONTROLLER_FOLLOWING_ERROR_M))))
     with machine_and_client(log_dir, "test_plant_safety", ready_timeout_s=90.0,
+                            streams=("state", "joints", "plant"),  # what these tests read
                             params={"controller": [f"machine_file:={strict}"]}) as running:
         yield running
 
@@ -165,12 +166,16 @@ def test_after_a_controller_following_error_fault_the_axes_stop_within_the_stopp
         before = [m for m in samples if _stamp_s(m) < t_learnt - 1e-6]
         assert before, "no joint state before the plant learnt of the fault"
         at_fault = before[-1]
+        # A client on a loaded host can miss samples: the travel between its last sample and the
+        # period in which the plant learnt of the fault, at that speed, is not the plant's.
+        missed_s = max(0.0, t_learnt - _stamp_s(at_fault) - PERIOD_S)
+        assert missed_s < 0.05, f"the client's last sample before the fault is {missed_s * 1e3:.1f} ms older"
         rest = samples[-1]
         accel = max(a.acceleration for a in geometry.joint_limits.axes) * DRIVE_HEADROOM
         for i in (1, 2):  # the axes that were moving (rho1 is stuck)
             v = abs(at_fault.velocity[i])
             travel = abs(rest.position[i] - at_fault.position[i])
-            bound = v * v / (2.0 * accel) + v * PERIOD_S + 2 * ENCODER_M
+            bound = v * v / (2.0 * accel) + v * (PERIOD_S + missed_s) + 2 * ENCODER_M
             assert travel <= bound, (f"rho{i + 1}: {travel * 1e3:.3f} mm after the fault at "
                                      f"{v:.3f} m/s, bound {bound * 1e3:.3f} mm")
         assert max(abs(v) for v in at_fault.velocity[1:]) > 0.05  # it was a fast move

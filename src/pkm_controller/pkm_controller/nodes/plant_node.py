@@ -302,6 +302,7 @@ class PlantNode(PkmNode):
         status.add("commands refused (controller fault) [-]", self.scheduler.refused)
         loop = getattr(self, "loop_stats", None)
         if loop is not None:
+            status.add("periods [-]", loop.periods)
             status.add("periods skipped [-]", loop.skipped)
             status.add("max lateness [s]", loop.max_late_s)
 

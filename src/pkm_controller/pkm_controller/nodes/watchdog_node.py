@@ -136,6 +136,7 @@ class WatchdogNode(PkmNode):
             status.add(f"{what} messages [-]", source.count)
         loop = getattr(self, "loop_stats", None)
         if loop is not None:
+            status.add("periods [-]", loop.periods)
             status.add("periods skipped [-]", loop.skipped)
             status.add("max lateness [s]", loop.max_late_s)
 
