@@ -27,12 +27,47 @@ def node_argv(node: str, params: Sequence[str] = ()) -> list[str]:
     return python_module(f"pkm_controller.nodes.{node}_node", *args)
 
 
+STALL_TOLERANT_SAFETY = {"command_timeout_s": 1.5, "feedback_timeout_s": 1.5, "watchdog_timeout_s": 1.5,
+                         "watchdog_stale_timeout_s": 1.5, "plant_command_timeout_s": 0.5,
+                         "following_error_limit": 0.1, "plant_following_error_limit": 0.06}
+"""The protective limits of the machine these tests start (the default's x2-3): the tests assert
+behaviour, not timing (ground rule 3), and on the shared 2-core host a node can be descheduled
+for more than the default 0.5 s (a test run measured 70-90 % of both cores taken by the host,
+steal time, for a minute: ordinary moves then halted as "watchdog silent"). The tests of a
+timeout itself wait for it; the default limits are the benchmarks' (bench_ros.py)."""
+
+
+def stall_tolerant_machine():
+    """The default machine (load_machine(None)) with STALL_TOLERANT_SAFETY."""
+    from dataclasses import replace
+
+    from pkm_controller.machine import load_machine
+
+    default = load_machine(None)
+    return replace(default, safety=replace(default.safety, **STALL_TOLERANT_SAFETY))
+
+
+def write_machine_file(log_dir: Path, geometry=None) -> Path:
+    """A machine file in log_dir: the stall-tolerant machine unless geometry is given."""
+    from pkm_controller.machine import dump_machine
+
+    path = log_dir / "test_machine.yaml"
+    path.write_text(dump_machine(geometry if geometry is not None else stall_tolerant_machine()))
+    return path
+
+
 def start_machine(log_dir: Path, nodes: Sequence[str] = ("plant", "controller", "watchdog"),
                   params: dict[str, Sequence[str]] | None = None,
                   timeout_s: float = 240) -> dict[str, ManagedProcess]:
-    """Start each node in its own process (stopped by the caller with stop_machine)."""
+    """Start each node in its own process (stopped by the caller with stop_machine), every one
+    with the stall-tolerant machine file unless its params name a machine_file."""
     params = params or {}
-    return {node: ManagedProcess(node_argv(node, params.get(node, ())), timeout_s=timeout_s,
+    machine_file = f"machine_file:={write_machine_file(log_dir)}"
+    argv = {node: [*params.get(node, ())] for node in nodes}
+    for node_params in argv.values():
+        if not any(p.startswith("machine_file:=") for p in node_params):
+            node_params.insert(0, machine_file)
+    return {node: ManagedProcess(node_argv(node, argv[node]), timeout_s=timeout_s,
                                  log_path=log_dir / f"{node}.log") for node in nodes}
 
 

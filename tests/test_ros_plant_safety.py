@@ -22,7 +22,14 @@ from conftest import REPO_ROOT, ManagedProcess
 from pkm_controller import conversions
 from pkm_controller.controller_core import ControllerMode
 from pkm_controller.machine import load_machine
-from ros_client import MachineClient, machine_and_client, max_joint_motion, now_ns, wait_settled
+from ros_client import (
+    MachineClient,
+    machine_and_client,
+    max_joint_motion,
+    now_ns,
+    stall_tolerant_machine,
+    wait_settled,
+)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -36,7 +43,7 @@ ENCODER_M = 1e-6
 CONTROLLER_FOLLOWING_ERROR_M = 0.005
 """The controller's following-error bound on this module's machine (its machine file's safety:
 read-only at run time): 5 mm, so that a stuck axis faults the controller within ~25 ms at speed,
-long before the plant's own 30 mm bound."""
+long before the plant's own bound (60 mm in these tests, ros_client.STALL_TOLERANT_SAFETY)."""
 
 
 @pytest.fixture(scope="module")
@@ -45,10 +52,10 @@ def machine(tmp_path_factory):
 
     from pkm_controller.machine import dump_machine
     log_dir = tmp_path_factory.mktemp("machine")
-    default = load_machine(None)
+    tolerant = stall_tolerant_machine()
     strict = log_dir / "strict_following_error.yaml"
     strict.write_text(dump_machine(replace(
-        default, safety=replace(default.safety, following_error_limit=CONTROLLER_FOLLOWING_ERROR_M))))
+        tolerant, safety=replace(tolerant.safety, following_error_limit=CONTROLLER_FOLLOWING_ERROR_M))))
     with machine_and_client(log_dir, "test_plant_safety", ready_timeout_s=90.0,
                             streams=("state", "joints", "plant"),  # what these tests read
                             params={"controller": [f"machine_file:={strict}"]}) as running:
@@ -135,7 +142,7 @@ def test_after_a_controller_following_error_fault_the_axes_stop_within_the_stopp
         machine, geometry):
     """The issue's failure: after a following-error fault of the controller the axes ran on
     68-140 mm through commands queued in the plant, then the plant faulted too. Here rho1 is
-    stuck and the controller's following-error bound is 5 mm (the plant's stays 30 mm), so the
+    stuck and the controller's following-error bound is 5 mm (the plant's is 60 mm), so the
     controller faults first during a fast move; the other axes must stop within
     v^2 / (2 a) + v * period of where they were when the plant learnt of it, and the plant must
     not fault."""

@@ -20,7 +20,7 @@ import pytest
 from pkm_controller import conversions, kinematics, safety
 from pkm_controller.machine import dump_machine, load_machine
 from pkm_controller.safety import CommandStatus, WatchdogStatus
-from ros_client import MachineClient, start_machine, stop_machine
+from ros_client import MachineClient, stall_tolerant_machine, start_machine, stop_machine
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -67,10 +67,10 @@ def band_machine(tmp_path_factory, geometry):
     raised = dataclasses.replace(geometry.thresholds, decelerate_threshold=decelerate, halt_threshold=halt,
                                  leaving_multiplier=1.0)
     machine_file = tmp_path_factory.mktemp("band_machine") / "machine.yaml"
-    machine_file.write_text(dump_machine(dataclasses.replace(geometry, thresholds=raised)))
+    machine_file.write_text(dump_machine(dataclasses.replace(stall_tolerant_machine(), thresholds=raised)))
     params = {"watchdog": [f"machine_file:={machine_file}"]}
     procs = start_machine(tmp_path_factory.mktemp("band"), params=params)
-    client = MachineClient("test_watchdog_client")
+    client = MachineClient("test_watchdog_client", streams=("state", "joints", "commanded"))
     try:
         assert client.wait_ready(30.0) and client.wait_for(lambda: client.get("commanded") is not None, 10.0)
         yield procs, client, (start, goal, decelerate, halt)
