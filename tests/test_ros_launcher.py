@@ -112,7 +112,7 @@ def test_rate_sets_the_period_of_the_whole_machine(spawn):
     own counters, on /diagnostics), and the controller's state, the plant's joint states and the
     watchdog's margins come 1 ms apart (header stamps). The counters decide the rate: a Python
     client taking three 1 kHz streams on a loaded 2-core host drops most of their samples (in
-    CI: a median spacing of 2-4 ms), so the streams only have to show many samples 1 ms apart."""
+    CI: a median spacing of 2-4 ms), so the streams only have to show samples 1 ms apart."""
     from pkm_controller import conversions
 
     up = spawn([*UP, "--rate", "1000", "--no-record"], timeout_s=90, name="up_rate")
@@ -121,25 +121,26 @@ def test_rate_sets_the_period_of_the_whole_machine(spawn):
         assert client.wait_ready(15.0)
         assert client.wait_for(lambda: all(client.diagnostic(n) for n in LOOP_DIAGNOSTICS.values()), 10.0)
         start = time.monotonic()
-        seen = {node: client.diagnostic(name) for node, name in LOOP_DIAGNOSTICS.items()}
-        arrivals: dict[str, list] = {node: [] for node in LOOP_DIAGNOSTICS}
-        while time.monotonic() - start < 4.5:  # about 4 updates of each (1 Hz), timed on arrival
-            for node, name in LOOP_DIAGNOSTICS.items():
-                if (status := client.diagnostic(name)) is not seen[node]:
-                    seen[node] = status
-                    arrivals[node].append((time.monotonic(), status))
-            time.sleep(0.002)
-        for node, timed in arrivals.items():
-            assert len(timed) >= 3, (node, "diagnostics did not update")
-            (t0, s0), (t1, s1) = timed[0], timed[-1]
+        first = {node: client.diagnostic_with_stamp(name) for node, name in LOOP_DIAGNOSTICS.items()}
+        # Diagnostics come at 1 Hz (later when a busy node's executor is late): until each loop
+        # has a status made at least 2 s after the first one seen of it.
+        def spanned(node: str) -> bool:
+            stamp = client.diagnostic_with_stamp(LOOP_DIAGNOSTICS[node])[1]
+            return (conversions.time_to_ns(stamp) - conversions.time_to_ns(first[node][1])) >= 2e9
+        assert client.wait_for(lambda: all(spanned(node) for node in LOOP_DIAGNOSTICS), 15.0), \
+            [(node, client.diagnostic_with_stamp(name)[1]) for node, name in LOOP_DIAGNOSTICS.items()]
+        for node, name in LOOP_DIAGNOSTICS.items():
+            (s0, stamp0), (s1, stamp1) = first[node], client.diagnostic_with_stamp(name)
+            t0, t1 = conversions.time_to_ns(stamp0) * 1e-9, conversions.time_to_ns(stamp1) * 1e-9
             rate = (_loop_periods(s1) - _loop_periods(s0)) / (t1 - t0)
             assert abs(rate - 1000.0) < 50.0, (node, f"{rate:.0f} periods/s")
         for key in ("state", "joints", "measured"):
             stamps = [conversions.time_to_ns(m.header.stamp) for m in client.since(key, start)]
-            assert len(stamps) > 100, (key, len(stamps))
             spacings = [b - a for a, b in itertools.pairwise(stamps)]
-            # At 500 Hz only a wake-up after a late one comes 1 ms after it: seldom, not 20 times.
-            assert sum(0.8e6 < d < 1.2e6 for d in spacings) >= 20, (key, "few samples 1 ms apart")
+            # At 500 Hz only a wake-up after a late one comes 1 ms after it, seldom. Few are asked
+            # for: at 1 kHz the machine's SCHED_FIFO threads take most of 2 cores, and this
+            # ordinary process then got as few as 17 samples of a stream in 2 s.
+            assert sum(0.8e6 < d < 1.2e6 for d in spacings) >= 5, (key, "few samples 1 ms apart")
     up.send_signal(signal.SIGINT)
     up.popen.wait(40)
     assert up.popen.returncode == 0, up.output()

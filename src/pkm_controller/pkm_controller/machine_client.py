@@ -79,6 +79,7 @@ class MachineClient:
                 key: collections.deque(maxlen=history)
                 for key in self.ALL_STREAMS}
             self.diagnostics: dict[str, Any] = {}
+            self._diagnostic_stamps: dict[str, Any] = {}  # status name -> its array's header stamp
             self.aggregated: dict[str, Any] = {}  # the newest /diagnostics_agg array, by status name
             self._listeners: list[Callable[[str, Any], None]] = []
             self._service_clients: dict[str, Any] = {}  # prepared service clients, kept until close
@@ -153,6 +154,7 @@ class MachineClient:
         with self._lock:
             for status in msg.status:
                 self.diagnostics[status.name] = status
+                self._diagnostic_stamps[status.name] = msg.header.stamp
 
     def _on_aggregated(self, msg: Any) -> None:
         with self._lock:  # each array is the whole tree: replace, so that removed items go
@@ -195,6 +197,12 @@ class MachineClient:
     def diagnostic(self, name: str) -> Any:
         with self._lock:
             return self.diagnostics.get(name)
+
+    def diagnostic_with_stamp(self, name: str) -> tuple[Any, Any]:
+        """The newest status of this name and the header stamp of the DiagnosticArray that
+        carried it (when its node made it); (None, None) before any."""
+        with self._lock:
+            return self.diagnostics.get(name), self._diagnostic_stamps.get(name)
 
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float, interval_s: float = 0.02) -> bool:
         deadline = time.monotonic() + timeout_s
