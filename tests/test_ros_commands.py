@@ -78,3 +78,27 @@ def test_a_superseded_command_is_reported_to_its_sender_with_the_reason(spawn, t
         assert never.outcome == "timeout" and never.reason.startswith("the controller never reported")
     up.send_signal(signal.SIGINT)
     up.popen.wait(60)
+
+
+FRESH_CLIENTS = 8
+
+
+def test_the_first_command_of_every_fresh_client_is_in_the_bag(spawn, tmp_path):
+    """A new `./pkm move` process found the controller before the recorder (its view of the graph
+    listed only the controller) and published: 6 of 20 such setpoints were missing from the bag
+    while every move arrived. Each client now also waits for the subscribers the controller sees."""
+    bag = tmp_path / "fresh.mcap"
+    up = spawn([*UP, "--bag", str(bag)], timeout_s=240, name="up_fresh")
+    assert wait_for(lambda: "machine up" in up.output() or not up.running(), 60.0), up.output()
+    centre = load_machine(None).workspace.center
+    for i in range(FRESH_CLIENTS):
+        x = centre[0] + (0.01 if i % 2 else -0.01)
+        move = spawn([sys.executable, "-m", "pkm_controller.cli.main", "move", f"{x}", f"{centre[1]}", "0",
+                      "--feed", "0.2", "--timeout", "30"], timeout_s=60, name=f"move{i}")
+        assert move.popen.wait(60) == 0, move.output()
+        assert "arrived" in move.output(), move.output()
+    up.send_signal(signal.SIGINT)
+    up.popen.wait(60)
+    assert up.popen.returncode == 0, up.output()[-2000:]
+    setpoints = decode_bag(bag)[topics.TOOL_SETPOINT.name]
+    assert len(setpoints) == FRESH_CLIENTS, f"{len(setpoints)} of {FRESH_CLIENTS} setpoints in the bag"

@@ -80,6 +80,9 @@ class MachineClient:
                 for key in self.ALL_STREAMS}
             self.diagnostics: dict[str, Any] = {}
             self._diagnostic_stamps: dict[str, Any] = {}  # status name -> its array's header stamp
+            # command topic -> its subscribers in the controller's view (None until it has said)
+            self._controller_subscribers: dict[str, int | None] = {
+                topics.TOOL_SETPOINT.name: None, topics.TOOL_TRAJECTORY.name: None}
             self.aggregated: dict[str, Any] = {}  # the newest /diagnostics_agg array, by status name
             self._listeners: list[Callable[[str, Any], None]] = []
             self._service_clients: dict[str, Any] = {}  # prepared service clients, kept until close
@@ -155,6 +158,12 @@ class MachineClient:
             for status in msg.status:
                 self.diagnostics[status.name] = status
                 self._diagnostic_stamps[status.name] = msg.header.stamp
+                if status.name == topics.CONTROLLER_COMMAND_STATUS:
+                    values = {kv.key: kv.value for kv in status.values}
+                    for topic in self._controller_subscribers:
+                        count = values.get(topics.COMMAND_SUBSCRIBERS_KEY.format(topic=topic), "")
+                        if count.isdigit():
+                            self._controller_subscribers[topic] = int(count)
 
     def _on_aggregated(self, msg: Any) -> None:
         with self._lock:  # each array is the whole tree: replace, so that removed items go
@@ -218,13 +227,25 @@ class MachineClient:
                              and self._all_matched(self.setpoint_pub, topics.TOOL_SETPOINT.name), timeout_s)
 
     def _all_matched(self, publisher: Any, topic: str) -> bool:
-        """True when the publisher has matched every subscriber the graph knows of (the controller
-        and, when one runs, the recorder), and at least one: a command published before a
-        subscriber matched is never delivered to it."""
+        """True when the publisher has matched every subscriber of the topic (the controller and,
+        when one runs, the recorder), and at least one: a command published before a subscriber
+        matched is never delivered to it. "Every" is the larger of this client's view of the
+        graph and the controller's (its diagnostics, 1 Hz): a new client often finds the
+        controller before the recorder, and then 6 of 20 `./pkm move` setpoints were not in the
+        bag. Until the controller has said, the answer is no."""
         matched = publisher.get_subscription_count()
-        return bool(matched > 0 and matched >= self.node.count_subscribers(topic))
+        with self._lock:
+            controller_view = self._controller_subscribers.get(topic)
+        if controller_view is None:
+            return False
+        return bool(matched > 0 and matched >= max(controller_view, self.node.count_subscribers(topic)))
 
-    def _wait_matched(self, publisher: Any, topic: str, timeout_s: float = 2.0) -> None:
+    MATCH_TIMEOUT_S = 3.0
+    """How long (s) a command waits for every subscriber to match before it is published anyway
+    (the controller's count is 1 Hz, later from a busy node; a subscriber that left is still in
+    it until its next update)."""
+
+    def _wait_matched(self, publisher: Any, topic: str, timeout_s: float = MATCH_TIMEOUT_S) -> None:
         # A graph query per command costs ~1 ms on a loaded host, which made a burst of 10 000
         # setpoints take 27 s: a positive answer holds for MATCH_CHECK_PERIOD_S.
         now = time.monotonic()

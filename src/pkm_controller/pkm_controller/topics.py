@@ -129,3 +129,10 @@ AGGREGATOR_NODE = "pkm_diagnostic_aggregator"
 SCENE_NODE = "pkm_scene"
 VIEWER_NODE = "pkm_foxglove"
 """The live view (nodes/foxglove_node.py): a Foxglove WebSocket server forwarding the topics."""
+
+CONTROLLER_COMMAND_STATUS = f"{CONTROLLER_NODE}: command"
+"""The controller's diagnostic status of its command intake. Its `COMMAND_SUBSCRIBERS_KEY`
+values are the subscribers of each command topic in the controller's view of the graph (which
+includes the recorder long before a new client's view does): a client waits until it has matched
+that many before it publishes, so that the bag gets its first command too."""
+COMMAND_SUBSCRIBERS_KEY = "subscribers of {topic} [-]"

@@ -278,6 +278,8 @@ class ControllerNode(PkmNode):
         status.add("trajectory intake [points]",
                    "none" if progress is None else f"{progress[0]}/{progress[1]}")
         status.add("command_timeout [s]", self.config.command_timeout_s)
+        for topic in (topics.TOOL_SETPOINT.name, topics.TOOL_TRAJECTORY.name):
+            status.add(topics.COMMAND_SUBSCRIBERS_KEY.format(topic=topic), self.count_subscribers(topic))
 
 
 def _hint(halt_reason: str) -> str:
