@@ -7,8 +7,11 @@ Reusable by other test modules (e.g. the recorder's): `start_machine(...)` retur
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import math
+import shutil
+import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -54,6 +57,21 @@ def write_machine_file(log_dir: Path, geometry=None) -> Path:
     path = log_dir / "test_machine.yaml"
     path.write_text(dump_machine(geometry if geometry is not None else stall_tolerant_machine()))
     return path
+
+
+def stall_tolerant_up_args() -> list[str]:
+    """`./pkm up` arguments for the tests of the launcher that are not about its limits: the
+    stall-tolerant machine file (written once per test process) and a 10 s silence bound instead
+    of 3 s (a starved host left a node's 1 Hz diagnostics silent for 3.5 s)."""
+    global _TOLERANT_FILE
+    if _TOLERANT_FILE is None:
+        folder = Path(tempfile.mkdtemp(prefix="pkm-test-machine-"))
+        atexit.register(shutil.rmtree, folder, True)
+        _TOLERANT_FILE = write_machine_file(folder)
+    return ["--machine", str(_TOLERANT_FILE), "--silence-timeout", "10"]
+
+
+_TOLERANT_FILE: Path | None = None
 
 
 def start_machine(log_dir: Path, nodes: Sequence[str] = ("plant", "controller", "watchdog"),
