@@ -59,7 +59,7 @@ def _answered(client: MachineClient, stamp_ns: int):
 
 def _intake_diagnostics(client: MachineClient) -> str:
     """The controller's own account of its intake (its "command" diagnostics), for a failure."""
-    status = client.diagnostics.get(f"{topics.CONTROLLER_NODE}: command")
+    status = client.diagnostics.get(topics.CONTROLLER_COMMAND_STATUS)
     return "no diagnostics" if status is None else repr([(kv.key, kv.value) for kv in status.values])
 
 

@@ -42,7 +42,7 @@ def test_a_burst_of_setpoints_reaches_the_controller_and_the_bag(spawn, tmp_path
         assert client.wait_for(lambda: client.get("state") is not None and conversions.same_stamp(
             client.get("state").last_command_stamp, stamps[-1]), 60.0), (client.get("state"), stamps[-1])
         # The controller counted every command it was handed (diagnostics at 1 Hz).
-        command_status = f"{topics.CONTROLLER_NODE}: command"
+        command_status = topics.CONTROLLER_COMMAND_STATUS
         assert client.wait_for(lambda: _diagnostic_value(client, command_status, "commands received [-]")
                                == str(BURST), 10.0), client.diagnostic(command_status)
     up.send_signal(signal.SIGINT)

@@ -224,21 +224,24 @@ class MachineClient:
     def wait_ready(self, timeout_s: float = 15.0, keys: Sequence[str] = ("state", "joints")) -> bool:
         """True once a message of every key has arrived and the publishers are matched."""
         return self.wait_for(lambda: all(self.get(k) is not None for k in keys)
-                             and self._all_matched(self.setpoint_pub, topics.TOOL_SETPOINT.name), timeout_s)
+                             and self._all_matched(self.setpoint_pub, topics.TOOL_SETPOINT.name,
+                                                   controller_view_required=False), timeout_s)
 
-    def _all_matched(self, publisher: Any, topic: str) -> bool:
+    def _all_matched(self, publisher: Any, topic: str, *, controller_view_required: bool = True) -> bool:
         """True when the publisher has matched every subscriber of the topic (the controller and,
         when one runs, the recorder), and at least one: a command published before a subscriber
         matched is never delivered to it. "Every" is the larger of this client's view of the
         graph and the controller's (its diagnostics, 1 Hz): a new client often finds the
         controller before the recorder, and then 6 of 20 `./pkm move` setpoints were not in the
-        bag. Until the controller has said, the answer is no."""
+        bag. Until the controller has said, the answer is no, unless controller_view_required is
+        false (`wait_ready`: a controller that never says, renamed or older, is still found;
+        each command then waits up to MATCH_TIMEOUT_S for its word)."""
         matched = publisher.get_subscription_count()
         with self._lock:
             controller_view = self._controller_subscribers.get(topic)
-        if controller_view is None:
+        if controller_view is None and controller_view_required:
             return False
-        return bool(matched > 0 and matched >= max(controller_view, self.node.count_subscribers(topic)))
+        return bool(matched > 0 and matched >= max(controller_view or 0, self.node.count_subscribers(topic)))
 
     MATCH_TIMEOUT_S = 3.0
     """How long (s) a command waits for every subscriber to match before it is published anyway
