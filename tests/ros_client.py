@@ -31,9 +31,9 @@ def node_argv(node: str, params: Sequence[str] = ()) -> list[str]:
 
 
 STALL_TOLERANT_SAFETY = {"command_timeout_s": 1.5, "feedback_timeout_s": 1.5, "watchdog_timeout_s": 1.5,
-                         "watchdog_stale_timeout_s": 1.5, "plant_command_timeout_s": 0.5,
-                         "following_error_limit": 0.1, "plant_following_error_limit": 0.06}
-"""The protective limits of the machine these tests start (the default's x2-3): the tests assert
+                         "watchdog_stale_timeout_s": 1.5, "plant_command_timeout_s": 0.5}
+"""The protective timeouts of the machine these tests start (the default's x2.5-3; the
+following-error limits stay the default's, which the fault tests are built on): the tests assert
 behaviour, not timing (ground rule 3), and on the shared 2-core host a node can be descheduled
 for more than the default 0.5 s (a test run measured 70-90 % of both cores taken by the host,
 steal time, for a minute: ordinary moves then halted as "watchdog silent"). The tests of a

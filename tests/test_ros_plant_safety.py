@@ -43,7 +43,7 @@ ENCODER_M = 1e-6
 CONTROLLER_FOLLOWING_ERROR_M = 0.005
 """The controller's following-error bound on this module's machine (its machine file's safety:
 read-only at run time): 5 mm, so that a stuck axis faults the controller within ~25 ms at speed,
-long before the plant's own bound (60 mm in these tests, ros_client.STALL_TOLERANT_SAFETY)."""
+long before the plant's own 30 mm bound."""
 
 
 @pytest.fixture(scope="module")
@@ -142,7 +142,7 @@ def test_after_a_controller_following_error_fault_the_axes_stop_within_the_stopp
         machine, geometry):
     """The issue's failure: after a following-error fault of the controller the axes ran on
     68-140 mm through commands queued in the plant, then the plant faulted too. Here rho1 is
-    stuck and the controller's following-error bound is 5 mm (the plant's is 60 mm), so the
+    stuck and the controller's following-error bound is 5 mm (the plant's stays 30 mm), so the
     controller faults first during a fast move; the other axes must stop within
     v^2 / (2 a) + v * period of where they were when the plant learnt of it, and the plant must
     not fault."""
