@@ -18,11 +18,12 @@ from ros_client import MachineClient, start_machine, stop_machine, wait_settled
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-LIVENESS_GAP_S = 1.0
+LIVENESS_GAP_S = 1.5
 """Longest silence of the controller's state (by its own stamps, as this client received them)
 accepted during an intake: a liveness check, not a timing claim (before the intake existed the
 loop stopped for 2-6 s). Seen here: gaps below 0.5 s at a load average of ~10, one of 0.6 s at
-15-18 (not established whether the controller or this client lagged; bench/bench_big_inputs.py
+15-18, one of 1.117 s in a fresh-clone CI run while the host took the cores away (steal time)
+(not established whether the controller or this client lagged; bench/bench_big_inputs.py
 --live reads the controller's own loop counters)."""
 
 
