@@ -73,9 +73,9 @@ class ManagedProcess:
         # Every process it starts inherits this mark, also those in sessions of their own (the
         # launcher's nodes), which a signal to this group does not reach and which outlive a
         # launcher killed at the end of stop(): stop() finds them by it.
-        self._mark = f"{_PROCESS_MARK}={os.getpid()}-{next(_process_numbers)}"
-        child_env = dict(env if env is not None else os.environ)
-        child_env[_PROCESS_MARK] = self._mark.split("=", 1)[1]
+        mark_value = f"{os.getpid()}-{next(_process_numbers)}"
+        self._mark = f"{_PROCESS_MARK}={mark_value}"
+        child_env = {**(env if env is not None else os.environ), _PROCESS_MARK: mark_value}
         self.popen = subprocess.Popen(
             full, stdout=self._log, stderr=subprocess.STDOUT, cwd=cwd, env=child_env,
             start_new_session=True,

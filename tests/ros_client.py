@@ -50,12 +50,12 @@ def stall_tolerant_machine():
     return replace(default, safety=replace(default.safety, **STALL_TOLERANT_SAFETY))
 
 
-def write_machine_file(log_dir: Path, geometry=None) -> Path:
-    """A machine file in log_dir: the stall-tolerant machine unless geometry is given."""
+def write_machine_file(log_dir: Path) -> Path:
+    """The stall-tolerant machine's file in log_dir."""
     from pkm_controller.machine import dump_machine
 
     path = log_dir / "test_machine.yaml"
-    path.write_text(dump_machine(geometry if geometry is not None else stall_tolerant_machine()))
+    path.write_text(dump_machine(stall_tolerant_machine()))
     return path
 
 
