@@ -478,3 +478,31 @@ def safety_faults(stuck_axis: int) -> object:
     from pkm_controller.plant_model import FaultInjection
 
     return FaultInjection(stuck_axis=stuck_axis)
+
+
+def test_a_plant_fault_reported_before_the_reset_does_not_fault_again_and_one_after_it_does() -> None:
+    """A fresh-clone CI run: the plant reset, then the controller, and the plant's last state in
+    fault, still in the controller's queue, faulted the next move at once."""
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    machine.now_ns += machine.period_ns
+    faulted_at = machine.now_ns
+    outputs = machine.controller.update(faulted_at, ControllerInputs(plant_fault="axis rho1: following error",
+                                                                     plant_fault_stamp_ns=faulted_at))
+    assert outputs.state is not None and outputs.state.mode == ControllerMode.FAULT
+    reset_at = faulted_at + 5 * machine.period_ns
+    ok, _ = machine.controller.reset_faults(reset_at)
+    assert ok
+    # Taken after the reset, stamped before it: the fault the reset cleared.
+    machine.now_ns = reset_at + machine.period_ns
+    outputs = machine.controller.update(machine.now_ns, ControllerInputs(
+        plant_fault="axis rho1: following error", plant_fault_stamp_ns=reset_at - machine.period_ns))
+    assert outputs.state is not None and outputs.state.mode == ControllerMode.HOLD, outputs.state.reason
+    machine.send(setpoint(0.1, 0.0, 0.0))
+    assert machine.run_until_arrived(10.0)
+    # A plant still in fault after the reset faults the controller again.
+    machine.now_ns += machine.period_ns
+    outputs = machine.controller.update(machine.now_ns, ControllerInputs(
+        plant_fault="axis rho1: following error", plant_fault_stamp_ns=machine.now_ns))
+    assert outputs.state is not None and outputs.state.mode == ControllerMode.FAULT
+    assert "plant fault: axis rho1" in outputs.state.reason

@@ -22,11 +22,12 @@ from conftest import FAST_DISCOVERY, REPO_ROOT, wait_for
 from pkm_controller import live_view, topics
 from pkm_controller.bag import schemas
 from pkm_controller.kinematics import JOINT_NAMES
+from ros_client import STALL_TOLERANT_SAFETY, stall_tolerant_up_args
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 CLIENT_DIR = REPO_ROOT / "tests" / "foxglove_client"
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", *FAST_DISCOVERY]
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", *FAST_DISCOVERY, *stall_tolerant_up_args()]
 VIEW = [sys.executable, "-m", "pkm_controller.cli.main", "view"]
 MACHINE_UP_S = 90.0  # a loaded 2-core machine (several test runs at once) takes this long at worst
 
@@ -131,7 +132,8 @@ def test_a_foxglove_client_lists_subscribes_and_decodes_the_machine(spawn, node_
     assert values["/pkm_plant.publish_rate_hz"] == 500.0
     assert "/pkm_watchdog.loop_rate_hz" in values
     # Read-only: a set is answered with the unchanged value and a warning that says why.
-    unchanged = {"name": "/pkm_controller.command_timeout_s", "type": "float64", "value": 0.5}
+    unchanged = {"name": "/pkm_controller.command_timeout_s", "type": "float64",
+                 "value": STALL_TOLERANT_SAFETY["command_timeout_s"]}
     assert result["setResult"] == [unchanged]
     assert any("read-only" in status["message"] for status in result["statuses"]), result["statuses"]
 

@@ -14,13 +14,13 @@ import pytest
 from conftest import FAST_DISCOVERY, python_module, wait_for
 from pkm_controller import topics
 from pkm_controller.cli.api.exit_codes import EXIT_MACHINE_UP
-from ros_client import MachineClient, max_joint_motion, now_ns
+from ros_client import MachineClient, max_joint_motion, now_ns, stall_tolerant_up_args
 from test_replay import reference_bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", *FAST_DISCOVERY,
-      "--no-record", "--realtime-priority", "0", "--ready-timeout", "90"]
+      "--no-record", "--realtime-priority", "0", "--ready-timeout", "90", *stall_tolerant_up_args()]
 
 
 def test_replay_onto_a_live_machine_plays_only_the_commands(spawn):

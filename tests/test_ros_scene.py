@@ -16,12 +16,12 @@ import pytest
 from conftest import FAST_DISCOVERY, wait_for
 from pkm_controller import conversions, scene, topics
 from pkm_controller.machine import load_machine
-from ros_client import MachineClient
+from ros_client import MachineClient, stall_tolerant_up_args
 from test_recorder_support import decode_bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", *FAST_DISCOVERY]
+UP = [sys.executable, "-m", "pkm_controller.cli.main", "up", *FAST_DISCOVERY, *stall_tolerant_up_args()]
 
 
 class SceneListener:

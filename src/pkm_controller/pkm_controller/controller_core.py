@@ -148,6 +148,9 @@ class ControllerInputs:
     feedback: Feedback | None = None
     watchdog: WatchdogVerdict | None = None
     plant_fault: str = ""
+    plant_fault_stamp_ns: int | None = None
+    """The header stamp of the plant state that reported plant_fault (ns, the system clock); a
+    report stamped before the last reset_faults is not a new fault. None: unknown, it counts."""
 
 
 @dataclass(frozen=True)
@@ -321,6 +324,7 @@ class ControllerCore:
         self.limiter: CartesianLimiter | None = None  # built on the first feedback: no jump at start
         self.enabled = bool(config.start_enabled)
         self.fault_reason = ""
+        self._reset_at_ns: int | None = None  # the time of the last reset_faults (ns)
         self.command_status = CommandStatus.OK
         self.command_reason = ""
         self.last_command_stamp_ns = 0
@@ -387,11 +391,14 @@ class ControllerCore:
         self._pending_events.append(Event("info", f"resumed after the halt ({reason})"))
         return True, f"resumed after the halt ({reason}): commands are accepted; holding"
 
-    def reset_faults(self) -> tuple[bool, str]:
+    def reset_faults(self, now_ns: int | None = None) -> tuple[bool, str]:
         """Clear a fault and a latched halt and hold at the measured pose; (False, why) without
-        valid feedback."""
+        valid feedback. now_ns: the time of the reset (ns, the clock of the plant's stamps); a
+        plant fault reported before it does not fault the controller again (None: the last
+        period's time)."""
         if self.limiter is None or self.feedback_pose is None:
             return False, "no valid feedback: cannot reset"
+        self._reset_at_ns = self._now_ns if now_ns is None else now_ns
         self.fault_reason = ""
         self._clear_latch()
         self.monitor.reset()
@@ -460,8 +467,16 @@ class ControllerCore:
             self.watchdog_scale = scale if math.isfinite(scale) else 0.0
             if inputs.watchdog.status not in _WATCHDOG_INPUT_PROBLEMS:
                 self._watchdog_armed = True
-        if inputs.plant_fault and not self.fault_reason:
+        reported_anew = not self._from_before_reset(inputs.plant_fault_stamp_ns)
+        if inputs.plant_fault and not self.fault_reason and reported_anew:
             self._fault(f"plant fault: {inputs.plant_fault}")
+
+    def _from_before_reset(self, stamp_ns: int | None) -> bool:
+        """A plant report stamped before the last reset_faults: its fault is the one the reset
+        cleared. On a loaded host such a report was taken after the reset (the plant reset first,
+        then the controller, while the plant's last state in fault still waited in the reader's
+        queue), and the next move faulted with "plant fault: ... following error" at once."""
+        return stamp_ns is not None and self._reset_at_ns is not None and stamp_ns < self._reset_at_ns
 
     def _start(self, now_ns: int) -> bool:
         """Build the limiter at the first valid feedback, so that the start has no jump."""

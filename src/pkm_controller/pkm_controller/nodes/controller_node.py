@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
+import time
 from typing import Any
 
 from pkm_interfaces.msg import ControllerState, PlantState, SingularityMargins, ToolSetpoint, ToolTrajectory
@@ -147,7 +148,7 @@ class ControllerNode(PkmNode):
             commands=commands,
             feedback=conversions.feedback_from_cdr(joint_state) if joint_state is not None else None,
             watchdog=conversions.watchdog_verdict_from_cdr(margins) if margins is not None else None,
-            plant_fault=self._take_plant_fault())
+            **self._take_plant_fault())
         with self.lock:
             outputs = self.core.update(now_ns, inputs)
         self.last_now_ns = now_ns
@@ -161,17 +162,19 @@ class ControllerNode(PkmNode):
         for event in outputs.events:
             self._log(event)
 
-    def _take_plant_fault(self) -> str:
-        """The fault reason of the newest PlantState of the plant's own publisher ("" when none
-        came or it is not in fault). Each sample in fault faults the core unless it already is:
+    def _take_plant_fault(self) -> dict[str, Any]:
+        """The ControllerInputs fields of the newest PlantState of the plant's own publisher: its
+        fault reason ("" when none came or it is not in fault) and its stamp. Each sample in
+        fault faults the core unless it already is, or the sample precedes the core's last reset:
         after a reset, a plant still in fault faults the controller again with its next state."""
         newest = None
         for data, gid in self.plant_state_take.take_all(_MAX_COMMANDS_PER_PERIOD):
             if self.plant_gate.admit(gid):
                 newest = data
-        if newest is None:
-            return ""
-        return conversions.plant_fault_from_cdr(newest) or ""
+        report = conversions.plant_fault_from_cdr(newest) if newest is not None else None
+        if report is None:
+            return {}
+        return {"plant_fault": report[0], "plant_fault_stamp_ns": report[1]}
 
     def _check_publishers(self) -> None:
         """Who publishes the plant state (executor thread, 2 Hz)."""
@@ -232,7 +235,7 @@ class ControllerNode(PkmNode):
 
     def _on_reset(self, request: Any, response: Any) -> Any:
         with self.lock:
-            response.success, response.message = self.core.reset_faults()
+            response.success, response.message = self.core.reset_faults(time.time_ns())
         return response
 
     def _diag_loop(self, status: diagnostics.StatusBuilder) -> None:

@@ -48,6 +48,11 @@ FORWARD_IDLE_SLEEP_S = 0.005
 viewer sees, ~1 % of a core when idle."""
 PARAMETER_REFRESH_S = 1.0
 """Period of the parameter read-back while a client wants parameters (s)."""
+PARAMETER_FIRST_READ_WAIT_S = 3.0
+"""How long a client's get-parameters waits for the first read-back of every machine node that
+offers its parameter services (s): without it the first answer held only the nodes read so far
+(a client saw the plant's parameters and not the controller's). foxglove_bridge likewise waits
+for the nodes' answers, with a timeout, before it replies."""
 
 
 def _foxglove_schema(definition: schemas.MessageDefinition) -> foxglove.Schema:
@@ -103,6 +108,8 @@ class FoxgloveNode(PkmNode):
         self._lock = threading.Lock()
         self._subscribers: dict[str, int] = {}
         self._parameter_values: dict[str, Any] = {}
+        self._parameters_read = threading.Condition(self._lock)
+        self._nodes_read: set[str] = set()
         self._parameters_wanted = False
         self._parameter_subscriptions: set[str] = set()
         self.forwarded = 0
@@ -225,9 +232,13 @@ class FoxgloveNode(PkmNode):
     # --- parameters -----------------------------------------------------------------------
 
     def parameters_for(self, names: list[str]) -> list[foxglove.Parameter]:
-        """The parameters asked for (all when names is empty), from the last read-back."""
+        """The parameters asked for (all when names is empty), from the last read-back; the first
+        time, after waiting up to PARAMETER_FIRST_READ_WAIT_S for every offering node's read-back."""
+        offering = {node for node, (list_client, get_client) in self._parameter_clients.items()
+                    if list_client.service_is_ready() and get_client.service_is_ready()}
         with self._lock:
             self._parameters_wanted = True
+            self._parameters_read.wait_for(lambda: offering <= self._nodes_read, PARAMETER_FIRST_READ_WAIT_S)
             values = dict(self._parameter_values)
         chosen = names or sorted(values)
         return [_foxglove_parameter(name, values[name]) for name in chosen if name in values]
@@ -278,6 +289,8 @@ class FoxgloveNode(PkmNode):
         with self._lock:
             changed = {k: v for k, v in values.items() if self._parameter_values.get(k) != v}
             self._parameter_values.update(values)
+            self._nodes_read.add(node)
+            self._parameters_read.notify_all()
             published = [k for k in changed if k in self._parameter_subscriptions]
         if published:
             self.server.publish_parameter_values([_foxglove_parameter(k, changed[k]) for k in published])

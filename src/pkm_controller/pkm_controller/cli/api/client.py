@@ -31,9 +31,24 @@ def connect(name: str, streams: tuple[str, ...] | None = None, aggregated: bool 
     return MachineClient(name, streams=streams, aggregated=aggregated)
 
 
-def wait_for_machine(client: MachineClient, timeout_s: float) -> None:
-    """Wait up to timeout_s (s) for the first controller state; CommandTimeout if none comes."""
-    if not client.wait_ready(timeout_s, keys=("state",)):
+MACHINE_WAIT_S = 30.0
+"""How long a verb that drives the machine waits for its first controller state (s) unless its
+own timeout says otherwise: a fresh client on a loaded 2-core host, where the machine's loops run
+SCHED_FIFO, took more than 10 s to discover the controller (`ros2 action send_goal` waits for
+its server without a bound; we bound it, and say that we wait)."""
+WAITING_NOTE_AFTER_S = 2.0
+"""After this long without a controller state (s) the verb says on stderr that it is waiting."""
+
+
+def wait_for_machine(client: MachineClient, timeout_s: float = MACHINE_WAIT_S) -> None:
+    """Wait up to timeout_s (s) for the first controller state, saying so on stderr after
+    WAITING_NOTE_AFTER_S; CommandTimeout if none comes."""
+    first_wait_s = min(WAITING_NOTE_AFTER_S, timeout_s)
+    if client.wait_ready(first_wait_s, keys=("state",)):
+        return
+    print(f"pkm: waiting for the machine's controller state (up to {timeout_s:g} s)...",
+          file=sys.stderr, flush=True)
+    if not client.wait_ready(timeout_s - first_wait_s, keys=("state",)):
         raise errors.CommandTimeout(
             f"no controller state within {timeout_s:g} s: is the machine up (./pkm up)?")
 

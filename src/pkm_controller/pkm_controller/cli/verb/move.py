@@ -19,7 +19,8 @@ class MoveVerb(Verb):
         parser.add_argument("y", type=any_float, help="y, m")
         parser.add_argument("beta", type=any_float, help="beta, rad (degrees with --deg)")
         parser.add_argument("--feed", type=float, default=0.0, help="feed, m/s (0 = controller default)")
-        parser.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for arrival")
+        parser.add_argument("--timeout", type=float, default=30.0,
+                            help="seconds to wait for the machine, then for arrival")
         parser.add_argument("--deg", action="store_true", help="BETA in degrees")
         parser.add_argument("--frame", default="pkm_base", help=argparse.SUPPRESS)
 
@@ -34,7 +35,7 @@ class MoveVerb(Verb):
         beta = math.radians(args.beta) if args.deg else args.beta
         client = connect("pkm_move", streams=("state",))
         try:
-            wait_for_machine(client, min(10.0, args.timeout))
+            wait_for_machine(client, args.timeout)
             with halt_on_interrupt(client, "move"):
                 stamp = client.send_setpoint(args.x, args.y, beta, feed=args.feed, frame_id=args.frame)
                 return print_move_result(client.wait_result(stamp, args.timeout), "move")

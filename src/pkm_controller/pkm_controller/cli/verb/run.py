@@ -119,7 +119,7 @@ class RunVerb(Verb):
 
         try:
             client.follow(("state",))  # the machine is discovered by now: its state follows in ms
-            wait_for_machine(client, 10.0)
+            wait_for_machine(client)
             start = start_pose(client)
             if all(abs(a - b) <= SAME_START_TOLERANCE for a, b in zip(start, guess, strict=True)):
                 program, refusal = first, first_refusal
