@@ -30,14 +30,16 @@ def node_argv(node: str, params: Sequence[str] = ()) -> list[str]:
     return python_module(f"pkm_controller.nodes.{node}_node", *args)
 
 
-STALL_TOLERANT_SAFETY = {"command_timeout_s": 1.5, "feedback_timeout_s": 1.5, "watchdog_timeout_s": 1.5,
-                         "watchdog_stale_timeout_s": 1.5, "plant_command_timeout_s": 0.5}
-"""The protective timeouts of the machine these tests start (the default's x2.5-3; the
+STALL_TOLERANT_SAFETY = {"command_timeout_s": 1.5, "feedback_timeout_s": 2.5, "watchdog_timeout_s": 2.5,
+                         "watchdog_stale_timeout_s": 2.5, "plant_command_timeout_s": 0.5}
+"""The protective timeouts of the machine these tests start (the default's x2.5-5; the
 following-error limits stay the default's, which the fault tests are built on): the tests assert
 behaviour, not timing (ground rule 3), and on the shared 2-core host a node can be descheduled
 for more than the default 0.5 s (a test run measured 70-90 % of both cores taken by the host,
-steal time, for a minute: ordinary moves then halted as "watchdog silent"). The tests of a
-timeout itself wait for it; the default limits are the benchmarks' (bench_ros.py)."""
+steal time, for a minute: ordinary moves then halted as "watchdog silent"; with 1.5 s, a CI run
+saw "joint_states stale: no feedback for 2.263 s"). command_timeout_s stays 1.5 s: it is also
+the age of a stamp refused as stale, which tests send 2 s old. The tests of a timeout itself
+wait for it; the default limits are the benchmarks' (bench_ros.py)."""
 
 
 def stall_tolerant_machine():

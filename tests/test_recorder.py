@@ -176,15 +176,17 @@ def test_a_bag_left_unindexed_by_sigkill_is_read_as_it_is_by_info_plot_and_repla
 
     bag = tmp_path / "killed.mcap"
     recorder = start_recorder(spawn, bag)
-    publisher = start_publisher(spawn, tmp_path / "sent.json", rate=500, duration=3)
+    publisher = start_publisher(spawn, tmp_path / "sent.json", rate=500, duration=4.5)
     assert wait_for(lambda: "publishing" in publisher.output(), 30), publisher.output()
-    time.sleep(2.0)
+    time.sleep(3.0)
     kill_ns = time.time_ns()
     recorder.send_signal(signal.SIGKILL)
     assert wait_exit(recorder, 10) is not None
     assert wait_exit(publisher, 60) == 0, publisher.output()
     sent = json.loads((tmp_path / "sent.json").read_text())
-    older = kill_ns - 1_000_000_000  # flushed every 0.2 s: all of these are on disk
+    # Flushed every 0.2 s: all of these are on disk, unless the host held the recorder back for
+    # more than 1.8 s (with a bound of 1 s, one CI run on a starved host lacked one of 181).
+    older = kill_ns - 2_000_000_000
 
     with open(bag, "rb") as stream, pytest.raises(McapError):
         make_reader(stream).get_summary()  # no footer: the file is not indexed
