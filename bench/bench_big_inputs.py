@@ -225,10 +225,11 @@ def bench_live(count: int, timeout_s: float = 120.0) -> dict[str, Any]:
             return {"error": "no machine (start ./pkm up with the same ROS_DOMAIN_ID)"}
 
         def loop_counters() -> dict[str, float]:
-            status = client.diagnostics.get(f"{topics.CONTROLLER_NODE}: control loop")
+            status = client.diagnostics.get(topics.CONTROLLER_LOOP_STATUS)
             values = {} if status is None else {kv.key: kv.value for kv in status.values}
             keys = {"periods": "periods [-]", "skipped": "periods skipped [-]",
-                    "overruns": "step overruns [-]", "max_lateness_s": "max lateness [s]"}
+                    "overruns": "step overruns [-]", "max_lateness_s": "max lateness [s]",
+                    "max_step_cpu_s": topics.MAX_STEP_CPU_KEY}
             return {name: float(values[key]) for name, key in keys.items() if key in values}
 
         def delta(after: dict[str, float], before: dict[str, float]) -> dict[str, float]:
@@ -264,7 +265,8 @@ def bench_live(count: int, timeout_s: float = 120.0) -> dict[str, Any]:
         return {"points": count, "accepted": ok, "accepted_after_s": taken_s,
                 "floor": {**floor, "counters": floor_counters, "seconds": floor_s},
                 "intake": {**intake, "counters": delta(after, before)},
-                "max_lateness_s_since_start": after.get("max_lateness_s", math.nan)}
+                "max_lateness_s_since_start": after.get("max_lateness_s", math.nan),
+                "max_step_cpu_s_since_start": after.get("max_step_cpu_s", math.nan)}
     finally:
         client.close()
 

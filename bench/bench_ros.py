@@ -443,7 +443,7 @@ def controller_loop_stats(raw: list[Any], t0_ns: int, t1_ns: int) -> dict[str, f
         if message.channel.topic != topics.DIAGNOSTICS.name:
             continue
         for status in deserialize_message(message.data, DiagnosticArray).status:
-            if status.name == f"{topics.CONTROLLER_NODE}: control loop":
+            if status.name == topics.CONTROLLER_LOOP_STATUS:
                 samples.append((message.publish_time, {kv.key: kv.value for kv in status.values}))
     before = [v for t, v in samples if t <= t0_ns]
     after = [v for t, v in samples if t <= t1_ns]
@@ -454,6 +454,8 @@ def controller_loop_stats(raw: list[Any], t0_ns: int, t1_ns: int) -> dict[str, f
     out = {name: float(last[key]) - float(first[key]) for name, key in keys.items()}
     out["max_lateness_ms"] = float(last["max lateness [s]"]) * 1e3
     out["mean_step_ms"] = float(last["mean step [s]"]) * 1e3
+    if topics.MAX_STEP_CPU_KEY in last:
+        out["max_step_cpu_ms"] = float(last[topics.MAX_STEP_CPU_KEY]) * 1e3
     return out
 
 

@@ -5,7 +5,6 @@ Behaviour only: the loop's period figures are bench/bench_big_inputs.py's."""
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
 
@@ -18,13 +17,12 @@ from ros_client import MachineClient, start_machine, stop_machine, wait_settled
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-LIVENESS_GAP_S = 1.5
-"""Longest silence of the controller's state (by its own stamps, as this client received them)
-accepted during an intake: a liveness check, not a timing claim (before the intake existed the
-loop stopped for 2-6 s). Seen here: gaps below 0.5 s at a load average of ~10, one of 0.6 s at
-15-18, one of 1.117 s in a fresh-clone CI run while the host took the cores away (steal time)
-(not established whether the controller or this client lagged; bench/bench_big_inputs.py
---live reads the controller's own loop counters)."""
+STEP_CPU_BOUND_S = 0.02
+"""Most CPU time (s) one control period's step may use, by the loop thread's own clock, over an
+intake of 100 000 waypoints: 10 periods at 500 Hz. Before the intake existed the step that took
+such a trajectory ran for 2-6 s. The loop thread's CPU time is what the step did, not how long the
+host kept it from a core (a wall-clock bound on the state's stamp gaps failed in a CI run whose
+host took the cores away for 1.1 s); the period figures are bench/bench_big_inputs.py's."""
 
 
 @pytest.fixture(scope="module")
@@ -64,9 +62,14 @@ def _intake_diagnostics(client: MachineClient) -> str:
     return "no diagnostics" if status is None else repr([(kv.key, kv.value) for kv in status.values])
 
 
-def _max_stamp_gap_s(states) -> float:
-    stamps = [conversions.time_to_ns(s.header.stamp) for s in states]
-    return max((b - a) * 1e-9 for a, b in itertools.pairwise(stamps)) if len(stamps) > 1 else math.inf
+def _max_step_cpu_s(client: MachineClient, after_ns: int) -> float | None:
+    """The controller's most CPU-hungry step since its start (s), from a loop diagnostic stamped
+    after after_ns (ns); None until one came."""
+    status, stamp = client.diagnostic_with_stamp(topics.CONTROLLER_LOOP_STATUS)
+    if status is None or conversions.time_to_ns(stamp) <= after_ns:
+        return None
+    value = next((kv.value for kv in status.values if kv.key == topics.MAX_STEP_CPU_KEY), None)
+    return None if value is None else float(value)
 
 
 def test_a_100000_waypoint_trajectory_is_taken_while_the_loop_keeps_running(machine):
@@ -88,8 +91,13 @@ def test_a_100000_waypoint_trajectory_is_taken_while_the_loop_keeps_running(mach
     state = _answered(client, stamp_ns)
     assert state.status == CommandStatus.OK and state.refused_index == -1, state.reason
     assert state.mode in (ControllerMode.TRAJECTORY, ControllerMode.HALTED), state
-    during = client.since("state", t0)
-    assert len(during) > 100 and _max_stamp_gap_s(during) < LIVENESS_GAP_S
+    # The loop ran on through the intake: states kept coming, and no step did the intake's work
+    # at once (the largest step since the start, read from a report made after the acceptance).
+    assert len(client.since("state", t0)) > 100
+    answered_ns = conversions.time_to_ns(state.header.stamp)
+    assert client.wait_for(lambda: _max_step_cpu_s(client, answered_ns) is not None, 10.0)
+    step_cpu_s = _max_step_cpu_s(client, answered_ns)
+    assert step_cpu_s is not None and step_cpu_s < STEP_CPU_BOUND_S, f"a step used {step_cpu_s} s of CPU"
     # Still responsive: a setpoint replaces the long trajectory and arrives.
     result = client.move(0.01, 0.0, 0.0, feed=0.1, timeout_s=30.0)
     assert result.outcome == "arrived", result

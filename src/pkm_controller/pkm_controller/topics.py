@@ -136,3 +136,8 @@ values are the subscribers of each command topic in the controller's view of the
 includes the recorder long before a new client's view does): a client waits until it has matched
 that many before it publishes, so that the bag gets its first command too."""
 COMMAND_SUBSCRIBERS_KEY = "subscribers of {topic} [-]"
+CONTROLLER_LOOP_STATUS = f"{CONTROLLER_NODE}: control loop"
+"""The controller's diagnostic status of its loop (periods, skipped periods, step times)."""
+MAX_STEP_CPU_KEY = "max step CPU [s]"
+"""Its key of the most CPU time one control period's step used since the start (s, the loop
+thread's own CPU time): what the step did, not how long the host kept it from the core."""

@@ -117,7 +117,9 @@ def prioritise_threads(priority: int, logger: Any) -> None:
 
 
 class LoopStats:
-    """Timing of the loop: periods run, periods skipped, lateness (s), step duration (s)."""
+    """Timing of the loop: periods run, periods skipped, lateness (s), step duration (s), and
+    the most CPU one period's steps used (s, the loop thread's CPU time: what the steps did,
+    without the time the host or other threads took the core away)."""
 
     def __init__(self, period_s: float) -> None:
         self.period_s = period_s
@@ -126,6 +128,7 @@ class LoopStats:
         self.overruns = 0  # steps that took longer than one period
         self.max_late_s = 0.0
         self.max_step_s = 0.0
+        self.max_step_cpu_s = 0.0
         self.step_s_sum = 0.0
         self.errors = 0
 
@@ -195,6 +198,7 @@ class ControlLoop:
                 deadline += missed * period_ns
             stats.max_late_s = max(stats.max_late_s, late * 1e-9)
             now_ns = time.time_ns()
+            cpu_before = time.thread_time_ns()
             for step in self.steps:
                 try:
                     step(now_ns)
@@ -204,6 +208,7 @@ class ControlLoop:
                         last_error_log = time.monotonic()
                         self.logger.error(f"{self.name}: step failed:\n{traceback.format_exc()}")
             took = time.monotonic_ns() - woke
+            stats.max_step_cpu_s = max(stats.max_step_cpu_s, (time.thread_time_ns() - cpu_before) * 1e-9)
             stats.periods += 1
             stats.step_s_sum += took * 1e-9
             stats.max_step_s = max(stats.max_step_s, took * 1e-9)

@@ -268,6 +268,7 @@ class ControllerNode(PkmNode):
             status.add("step overruns [-]", loop.overruns)
             status.add("max lateness [s]", loop.max_late_s)
             status.add("mean step [s]", loop.mean_step_s())
+            status.add(topics.MAX_STEP_CPU_KEY, loop.max_step_cpu_s)
 
     def _diag_command(self, status: diagnostics.StatusBuilder) -> None:
         core = self.core
