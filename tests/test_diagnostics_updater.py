@@ -210,8 +210,9 @@ class FakeNode:
     def get_parameter(self, name):
         return type("P", (), {"value": self.parameters[name]})()
 
-    def create_publisher(self, msg_type, topic, qos):
+    def create_publisher(self, msg_type, topic, qos, event_callbacks=None):
         self.qos = (topic, qos)
+        self.event_callbacks = event_callbacks
         return type("Pub", (), {"publish": lambda _self, msg: self.published.append(msg)})()
 
     def create_timer(self, period, callback):
@@ -295,3 +296,20 @@ def test_the_period_is_declared_past_a_node_callback_that_refuses_unknown_parame
     other.get_logger = lambda: type("L", (), {"warning": lambda _self, text: warnings.append(text)})()
     assert diagnostics.Updater(other, hardware_id="x").period_s == 1.0 and other.timer_period == 1.0
     assert warnings and "diagnostic_updater.period not declared" in warnings[0]
+
+
+def test_a_new_subscriber_gets_the_statuses_at_once_and_one_that_leaves_nothing():
+    """The publisher's matched event publishes an update for a new subscriber (a `./pkm`
+    command waited half a period on average for the controller's statuses)."""
+    node = FakeNode()
+    updater = diagnostics.Updater(node, hardware_id="pkm/test")
+    matched = node.event_callbacks.matched
+    matched(type("Matched", (), {"current_count_change": 1})())  # no task yet: nothing to say
+    assert node.published == []
+    updater.add("loop", lambda s: s.summary(diagnostics.OK, "fine"))
+    assert len(node.published) == 1  # "Node starting up"
+    matched(type("Matched", (), {"current_count_change": 1})())
+    assert len(node.published) == 2 and node.published[-1].status[0].message == "fine"
+    matched(type("Matched", (), {"current_count_change": -1})())
+    assert len(node.published) == 2
+

@@ -210,3 +210,28 @@ def test_a_silent_node_goes_stale_in_the_aggregated_tree(machine):
     assert "pkm_watchdog" in inputs.message
     assert level("/PKM") == 2  # a stale group counts as an error while others are fresh
     assert level("/PKM/Plant/axes") < 3
+
+
+def test_a_new_subscriber_gets_a_nodes_statuses_without_waiting_for_its_period(tmp_path):
+    """A fresh client hears the controller's diagnostics when it matches, not at the next
+    period: with a 60 s period the only status a late client could get is the one made for it."""
+    procs = start_machine(tmp_path, nodes=("controller",),
+                          params={"controller": ["diagnostic_updater.period:=60.0"]})
+    first = MachineClient("test_diag_first", streams=())
+    try:
+        assert first.wait_for(lambda: first.diagnostic("pkm_controller: command") is not None, 60.0), \
+            procs["controller"].output()[-400:]
+        time.sleep(2.0)  # long after the node's start and its "Node starting up"
+        created_ns = time.time_ns()
+        late = MachineClient("test_diag_late", streams=())
+        try:
+            assert late.wait_for(lambda: late.diagnostic("pkm_controller: command") is not None, 20.0)
+            status, stamp = late.diagnostic_with_stamp("pkm_controller: command")
+            assert conversions.time_to_ns(stamp) > created_ns  # made after the late client came
+            assert status.message != "Node starting up"
+        finally:
+            late.close()
+    finally:
+        first.close()
+        stop_machine(procs)
+

@@ -9,6 +9,8 @@ DIAGNOSTIC_UPDATER_QOS); the update period is the node parameter `diagnostic_upd
 here on a node that has not); each task publishes "Node starting up" (OK) when it is added, until
 the first update; a task that sets no summary reports ERROR "No message was set".
 `FrequencyStatus` and `TimeStampStatus` use diagnostic_updater's key names and messages.
+Unlike diagnostic_updater, an update is also published when a new subscriber matches (it need
+not wait for the next period).
 This project adds the units to the keys of its own values ("following error rho1 [m]").
 Levels OK/WARN/ERROR/STALE as in diagnostic_msgs.
 """
@@ -22,6 +24,7 @@ import time
 from collections.abc import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
 
 from pkm_controller import topics
@@ -222,10 +225,24 @@ class Updater:
         self._tasks: list[tuple[str, Task]] = []
         self._lock = threading.Lock()  # force_update may come from another thread than the timer
         self.period_s = self._declare_period(period_s)
-        # diagnostic_updater's publisher QoS: keep last 1, reliable, volatile.
-        self._publisher = node.create_publisher(
-            DiagnosticArray, topics.DIAGNOSTICS.name, qos_profile(topics.DIAGNOSTIC_UPDATER_QOS))
+        # diagnostic_updater's publisher QoS: keep last 1, reliable, volatile. A new subscriber
+        # gets the node's statuses at once instead of at the next period (a `./pkm` command
+        # waits for the controller's view of the graph in them: half a period on average).
+        qos = qos_profile(topics.DIAGNOSTIC_UPDATER_QOS)
+        try:
+            self._publisher = node.create_publisher(
+                DiagnosticArray, topics.DIAGNOSTICS.name, qos,
+                event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
+        except UnsupportedEventTypeError:  # an RMW without matched events: the period only
+            self._publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos)
         self._timer = node.create_timer(self.period_s, self.update)
+
+    def _on_matched(self, status: object) -> None:
+        """Executor thread: a subscriber matched or left; publish now for a new one."""
+        with self._lock:
+            has_tasks = bool(self._tasks)
+        if has_tasks and getattr(status, "current_count_change", 0) > 0:
+            self.update()
 
     def _declare_period(self, default_s: float) -> float:
         node = self._node
