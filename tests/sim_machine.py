@@ -4,7 +4,10 @@ Each period, in the order of the servo cycle: the plant's scheduler runs to now 
 watchdog evaluates the measured joints and the previous commanded reference; the controller
 updates with the feedback, the watchdog's commanded verdict and the commands given to `send`; its
 joint command is queued in the plant, due one period later (what the nodes do over DDS, without
-the delivery delay unless `feedback_delay_periods` or `command_delay_periods` add one).
+the delivery delay unless `feedback_delay_periods` or `command_delay_periods` add one). Faults
+cross as the nodes' typed states carry them: the plant's state in fault reaches the controller
+(`ControllerInputs.plant_fault`, with the plant's stamp) the next period, and the controller's
+mode FAULT reaches the plant's scheduler (`set_controller_fault`), unless `link_faults` is false.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ class SimulatedMachine:
                  controller_watchdog: safety.WatchdogConfig | None = None,
                  max_feed: float = 0.2, plant_following_error: float = 0.03,
                  feedback_delay_periods: int = 0, command_delay_periods: int = 0,
-                 **controller_overrides: object) -> None:
+                 link_faults: bool = True, **controller_overrides: object) -> None:
         self.geometry = geometry or load_machine(None)
         self.period_s = 1.0 / rate_hz
         self.period_ns = round(self.period_s * 1e9)
@@ -81,6 +84,8 @@ class SimulatedMachine:
         self.deliver_watchdog = True
         self.deliver_commands = True  # False: the plant gets no joint command (a cut link)
         self.plant_state: plant_model.PlantState | None = None  # the plant's newest state
+        self.link_faults = link_faults
+        self._plant_report: tuple[str, int] = ("", 0)  # the plant's fault reason and stamp (ns)
 
     def send(self, command: Command) -> None:
         self.pending.append(command)
@@ -107,12 +112,21 @@ class SimulatedMachine:
                                                       report.reason)
         self.reports.extend(self.watchdog.stale_reports(now))
         commands, self.pending = self.pending, []
+        plant_fault, plant_stamp_ns = self._plant_report if self.link_faults else ("", 0)
         outputs = self.controller.update(now, ControllerInputs(
             commands=commands,
             feedback=feedback if self.deliver_feedback else None,
-            watchdog=verdict if self.deliver_watchdog else None))
+            watchdog=verdict if self.deliver_watchdog else None,
+            plant_fault=plant_fault, plant_fault_stamp_ns=plant_stamp_ns if plant_fault else None))
+        status = self.scheduler.status()
+        self._plant_report = (status.reason if status.mode == plant_core.PlantMode.FAULT else "", stamp)
         self.events.extend(outputs.events)
         out = outputs.state
+        if out is not None and self.link_faults:
+            in_fault = out.mode == controller_core.ControllerMode.FAULT
+            fault = (out.reason or "controller in fault") if in_fault else ""
+            if fault != self.scheduler.controller_fault:
+                self.scheduler.set_controller_fault(fault)
         if out is not None:
             self.states.append(out)
             self._last_state = out

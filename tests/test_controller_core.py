@@ -506,3 +506,33 @@ def test_a_plant_fault_reported_before_the_reset_does_not_fault_again_and_one_af
         plant_fault="axis rho1: following error", plant_fault_stamp_ns=machine.now_ns))
     assert outputs.state is not None and outputs.state.mode == ControllerMode.FAULT
     assert "plant fault: axis rho1" in outputs.state.reason
+
+
+def test_faults_cross_between_controller_and_plant_as_the_nodes_states_carry_them() -> None:
+    """The simulated machine links the two faults as the nodes do: a controller fault stops the
+    plant (queued commands dropped, axes braked to rest), a plant fault faults the controller."""
+    # The controller's following error first: the plant hears of it and brakes to rest.
+    machine = SimulatedMachine(following_error_limit=0.002, plant_following_error=1.0)
+    machine.run(0.05)
+    machine.send(setpoint(0.2, 0.0, 0.0, feed=0.2))
+    machine.run(0.3)
+    machine.model.set_faults(safety_faults(stuck_axis=0))
+    for _ in range(500):
+        if machine.step().mode == ControllerMode.FAULT:  # type: ignore[union-attr]
+            break
+    assert machine.states[-1].mode == ControllerMode.FAULT
+    machine.step()
+    assert machine.scheduler.controller_fault.startswith("following error on rho1")
+    assert machine.plant_state is not None
+    speed = max(abs(v) for v in machine.plant_state.velocities)
+    brake = min(a.max_acceleration for a in machine.model.config.axes)
+    machine.run(speed / brake + 0.05)
+    assert machine.plant_state is not None and max(abs(v) for v in machine.plant_state.velocities) < 1e-6
+    # The plant's following error first: the controller faults with the plant's reason.
+    machine = SimulatedMachine(following_error_limit=1.0, plant_following_error=0.003)
+    machine.run(0.05)
+    machine.model.set_faults(safety_faults(stuck_axis=1))
+    machine.send(setpoint(0.2, 0.1, 0.0, feed=0.2))
+    machine.run(1.0)
+    last = machine.states[-1]
+    assert last.mode == ControllerMode.FAULT and last.reason.startswith("plant fault: axis rho2"), last.reason

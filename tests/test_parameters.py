@@ -300,7 +300,7 @@ def test_the_updater_reads_the_period_its_node_declared_with_its_table():
     # the Updater declared its period with rclpy's private callback list set aside. Now the period
     # is in each node's table, declared before the node's one callback is installed.
     node = ParameterNode("pkm_aggregator_test", {"diagnostic_updater.period": 0.5})
-    node.create_publisher = lambda *args: SimpleNamespace(publish=lambda msg: None)
+    node.create_publisher = lambda *args, **kwargs: SimpleNamespace(publish=lambda msg: None)
     node.create_timer = lambda period, callback: setattr(node, "timer_period", period)
     node.get_clock = lambda: __import__("rclpy.clock", fromlist=["Clock"]).Clock()
     declare_parameters(node, parameters.AGGREGATOR)
