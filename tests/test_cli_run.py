@@ -172,6 +172,8 @@ class _FakeClient:
 
     sent: list[tuple[str, int]] = field(default_factory=list)
     times: list[list[float]] = field(default_factory=list)  # time_from_start of each trajectory
+    points: list[list[tuple[float, ...]]] = field(default_factory=list)  # each trajectory's points
+    waits: list[str] = field(default_factory=list)  # what run_program waited for: taken, arrived
     stop_after: int | None = None
     looks: int = 0
 
@@ -192,10 +194,12 @@ class _FakeClient:
     def send_trajectory(self, points: list[tuple[float, ...]]) -> int:
         self.sent.append(("trajectory", len(points)))
         self.times.append([p[0] for p in points])
+        self.points.append(list(points))
         return len(self.sent)
 
-    def wait_result(self, stamp: int, timeout_s: float) -> _Result:
-        return _Result()
+    def wait_result(self, stamp: int, timeout_s: float, *, until_taken: bool = False) -> _Result:
+        self.waits.append("taken" if until_taken else "arrived")
+        return _Result(outcome="taken", ok=False) if until_taken else _Result()
 
 
 def test_run_program_sends_arcs_as_trajectories_and_pauses_for_the_user(
@@ -226,9 +230,26 @@ def test_a_long_program_streams_a_small_first_piece_with_increasing_times() -> N
     steps = parse_gcode("G21 G64 F600\n" + "".join(f"G1 X{i % 7}\n" for i in range(1, 3001)))
     client = _FakeClient()
     code, _ = run_program(client, steps, 60.0, verbose=False)
-    assert code == 0 and client.sent == [("trajectory", 50), ("trajectory", 2000), ("trajectory", 950)]
+    # Each later piece starts at the last waypoint of the one before (the controller continues
+    # the motion through it) and is sent once that one has been taken, not when it has arrived.
+    assert code == 0 and client.sent == [("trajectory", 50), ("trajectory", 2001), ("trajectory", 951)]
+    assert client.waits == ["taken", "taken", "arrived"]
+    for before, after in itertools.pairwise(client.points):
+        assert after[0][1:4] == before[-1][1:4]
     for times in client.times:  # a ToolTrajectory's times must increase strictly
         assert times[0] >= 0.0 and all(b > a for a, b in itertools.pairwise(times))
+
+
+def test_a_run_ended_by_an_exact_stop_or_a_dwell_is_not_continued() -> None:
+    steps = parse_gcode("G21 G64 F600\n" + "".join(f"G1 X{i % 7}\n" for i in range(1, 61)) + "G4 P0.01\n"
+                        + "".join(f"G1 Y{i % 5}\n" for i in range(1, 61)) + "G61 G1 X1 Y1\nG1 X2 Y2\n")
+    client = _FakeClient()
+    code, _ = run_program(client, steps, 60.0, verbose=False)
+    # The first piece (50) continued by the 10 before the dwell (from the joint: 11), which stops;
+    # after the dwell one run of the 60 moves ending at the G61 move, then the last move alone.
+    assert code == 0 and client.sent == [("trajectory", 50), ("trajectory", 11), ("trajectory", 61),
+                                         ("setpoint", 1)], client.sent
+    assert client.waits == ["taken", "arrived", "arrived", "arrived"]
 
 
 @pytest.mark.parametrize("text", ["", "(only a comment)\n", "%\n(nothing)\n%\n", "G21 G90\nG4 P1\nM2\n"])
@@ -279,7 +300,7 @@ def test_a_refused_waypoint_is_reported_with_its_program_line(capsys: pytest.Cap
 
     @dataclass
     class _RefusingClient(_FakeClient):
-        def wait_result(self, stamp: int, timeout_s: float) -> _Result:
+        def wait_result(self, stamp: int, timeout_s: float, *, until_taken: bool = False) -> _Result:
             return _Result(outcome="refused", ok=False, status=4,
                            reason="waypoint 1: (0.02, 0, 0) is outside the useful workspace",
                            state=SimpleNamespace(refused_index=1))
@@ -324,7 +345,7 @@ def test_a_stop_on_a_blended_run_names_the_waypoint_it_was_going_to() -> None:
 
     @dataclass
     class _HaltingClient(_FakeClient):
-        def wait_result(self, stamp: int, timeout_s: float) -> _Result:
+        def wait_result(self, stamp: int, timeout_s: float, *, until_taken: bool = False) -> _Result:
             return _Result(outcome="halted", ok=False, status=11, state=_StateOnTheWay(),
                            reason="halted: interrupted by the client (Ctrl-C); commands are refused")
 

@@ -536,3 +536,34 @@ def test_faults_cross_between_controller_and_plant_as_the_nodes_states_carry_the
     machine.run(1.0)
     last = machine.states[-1]
     assert last.mode == ControllerMode.FAULT and last.reason.startswith("plant fault: axis rho2"), last.reason
+
+
+def test_a_trajectory_that_starts_at_the_last_waypoint_continues_the_current_one() -> None:
+    """`./pkm run` sends a long program in pieces, each starting at the last waypoint of the one
+    before, while that one is executed: the controller appends it (every waypoint of the first
+    is still visited) instead of replacing the current motion; any other trajectory replaces it."""
+    corner = [(0.01 * i, 0.0, 0.0) for i in range(1, 6)] + [(0.05, 0.01 * i, 0.0) for i in range(1, 6)]
+    first = [(1e-6 * i, x, y, b, 0.1) for i, (x, y, b) in enumerate(corner[:6])]
+    second = [(1e-6 * i, x, y, b, 0.1) for i, (x, y, b) in enumerate(corner[5:])]
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    machine.send(trajectory_command(first))
+    machine.run(0.1)  # under way toward the first waypoints
+    taken = len(machine.states)
+    stamp_ns = machine.now_ns
+    machine.send(trajectory_command(second, stamp_ns=stamp_ns))
+    assert machine.run_until_arrived(20.0)
+    after = machine.states[taken:]
+    assert after[-1].last_command_stamp_ns == stamp_ns and after[-1].status == CommandStatus.OK
+    visited = [i for i, (x, y, _) in enumerate(corner)
+               if any(math.dist(s.reference_tool[:2], (x, y)) < 1e-9 for s in after)]
+    assert visited == list(range(len(corner))), visited  # the first piece's waypoints too
+    # A trajectory that starts elsewhere replaces the current one: the corner is cut.
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    machine.send(trajectory_command(first))
+    machine.run(0.1)
+    taken = len(machine.states)
+    machine.send(trajectory_command(second[1:]))
+    assert machine.run_until_arrived(20.0)
+    assert not any(math.dist(s.reference_tool[:2], corner[5][:2]) < 1e-9 for s in machine.states[taken:])

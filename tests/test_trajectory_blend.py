@@ -164,3 +164,55 @@ def test_duration_helpers() -> None:
     assert trapezoid_duration(0.1, 0.05, 1.0) == pytest.approx(2.05)
     # Triangle: 1 mm, never reaching 0.05 m/s: 2 sqrt(d / a).
     assert trapezoid_duration(1e-3, 0.05, 1.0) == pytest.approx(2.0 * math.sqrt(1e-3))
+
+
+def test_a_path_continued_at_its_last_waypoint_runs_on_through_it() -> None:
+    """A program sent in pieces: the second piece starts at the first one's last waypoint and
+    arrives while the first is executed; the motion does not stop at the joint."""
+    path = _dense_arc(40)
+    first, second = path[:20], path[19:]  # the joint, path[19], is in both
+    blended = replace(CONFIG, blend_tolerance=1e-3)
+    limiter = CartesianLimiter(blended, GEOMETRY, (path[0].x, path[0].y, path[0].beta))
+    limiter.set_path(first)
+    steps = [limiter.step() for _ in range(50)]  # under way, far from the joint
+    assert limiter.continue_path(second)
+    assert limiter.goal == (path[-1].x, path[-1].y, path[-1].beta)
+    for _ in range(200_000):
+        steps.append(limiter.step())
+        if steps[-1].arrived:
+            break
+    assert steps[-1].arrived and steps[-1].pose == pytest.approx((path[-1].x, path[-1].y, path[-1].beta),
+                                                                abs=1e-9)
+    cruise = [s for s in steps if _speed(s) > 0.5 * FEED]
+    start, end = steps.index(cruise[0]), steps.index(cruise[-1])
+    assert min(_speed(s) for s in steps[start:end + 1]) > 0.2 * FEED  # no stop at the joint
+    assert max(_distance_to_polyline(s.pose[:2], path) for s in steps) <= \
+        blended.blend_tolerance + FEED * FEED / blended.max_accel
+    _check_limits(steps, blended, GEOMETRY, FEED)
+
+
+def test_a_path_that_does_not_start_at_the_last_waypoint_is_not_continued() -> None:
+    path = _dense_arc(10)
+    limiter = CartesianLimiter(replace(CONFIG, blend_tolerance=1e-3), GEOMETRY, (path[0].x, path[0].y, 0.0))
+    assert not limiter.continue_path(path)  # no path under way
+    limiter.set_path(path[:5])
+    limiter.step()
+    assert not limiter.continue_path(path[5:])  # starts elsewhere: nothing changes
+    assert limiter.goal == (path[4].x, path[4].y, path[4].beta)
+    assert not limiter.continue_path([])
+
+
+def test_chained_waypoints_index_their_parts_and_shift_their_times() -> None:
+    from pkm_controller.trajectory import ChainedWaypoints
+
+    a = [Waypoint(0.1 * i, i, 0.0, 0.0) for i in range(3)]
+    b = [Waypoint(0.1 * i, 2 + i, 0.0, 0.0) for i in range(4)]  # b[0] is a[-1]
+    chain = ChainedWaypoints(a)
+    chain.add(b, skip=1, time_offset_s=5.0)
+    assert len(chain) == 6
+    assert [w.x for w in chain] == [0, 1, 2, 3, 4, 5]
+    assert chain[3].time_from_start_s == pytest.approx(5.1)
+    assert chain[2].time_from_start_s == pytest.approx(0.2)
+    assert chain[-1].x == 5 and [w.x for w in chain[1:3]] == [1, 2]
+    with pytest.raises(IndexError):
+        chain[6]

@@ -630,8 +630,13 @@ class ControllerCore:
         last = command.points[-1]
         if command.kind is CommandKind.TRAJECTORY:
             # Waypoint times count from the trajectory's arrival, not from the end of its intake.
-            self.limiter.set_path(intake.path, checked=True,
-                                  started_s_ago=(now_ns - intake.arrival_ns) * 1e-9)
+            started_s_ago = (now_ns - intake.arrival_ns) * 1e-9
+            # A trajectory that starts at the last waypoint of the one being executed continues
+            # it (a program streamed in pieces: no stop between them); any other replaces it.
+            continued = self.motion_mode == ControllerMode.TRAJECTORY and \
+                self.limiter.continue_path(intake.path, started_s_ago=started_s_ago)
+            if not continued:
+                self.limiter.set_path(intake.path, checked=True, started_s_ago=started_s_ago)
             self.motion_mode = ControllerMode.TRAJECTORY
         else:
             self.limiter.set_goal(last.x, last.y, last.beta, feed=last.feed)

@@ -27,7 +27,8 @@ from pkm_controller.safety import CommandStatus
 class MoveResult:
     """Outcome of one command: outcome is "arrived", "refused", "halted" (a latched halt, or the
     watchdog's halt near the band), "fault", "superseded" (a later command, from this or another
-    client, replaced it) or "timeout". reason is never empty."""
+    client, replaced it), "taken" (the controller took it and follows it: what
+    `wait_result(until_taken=True)` waits for) or "timeout". reason is never empty."""
 
     outcome: str
     status: int
@@ -294,11 +295,14 @@ class MachineClient:
             return MoveResult("halted", state.status, state.reason, state, 0.0)
         return None
 
-    def wait_result(self, stamp: Any, timeout_s: float, halt_grace_s: float = 1.5) -> MoveResult:
+    def wait_result(self, stamp: Any, timeout_s: float, halt_grace_s: float = 1.5, *,
+                    until_taken: bool = False) -> MoveResult:
         """Follow ControllerState until the command with `stamp` arrives or is refused, or the
         machine faults or latches a halt (at once, in states stamped after the command), or it
         stays halted by the watchdog near the margin band for halt_grace_s (s): the watchdog's
-        halt lets a motion away from the band go on, so a moment of it is not the end."""
+        halt lets a motion away from the band go on, so a moment of it is not the end.
+        until_taken: end as "taken" as soon as the controller follows the command (every point
+        checked and accepted), without waiting for its arrival."""
         t0 = time.monotonic()
         sent_ns = conversions.time_to_ns(stamp)
         halted_since: float | None = None
@@ -324,6 +328,8 @@ class MachineClient:
                     return MoveResult("halted", state.status, state.reason, state, elapsed)
                 if CommandStatus.is_refusal(state.status):
                     return MoveResult("refused", state.status, state.reason, state, elapsed)
+                if until_taken:
+                    return MoveResult("taken", state.status, state.reason or "taken", state, elapsed)
                 if state.status == CommandStatus.HALTED_BY_WATCHDOG:
                     halted_since = halted_since or time.monotonic()
                     if time.monotonic() - halted_since > halt_grace_s:

@@ -37,10 +37,14 @@ How a move is shaped (the choices, written down):
   its own blend_tolerance (a part program's G61 / G64 P, see waypoints_from_program); the
   controller's waypoints come from ToolTrajectory messages, which have no such field, and use
   the config's.
+- continue_path appends a path whose first waypoint is the last of the path being executed: the
+  motion blends on through that waypoint (a long program sent in pieces does not stop between
+  them; that waypoint is reached exactly only when it is the last).
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from array import array
 from collections.abc import Sequence
@@ -185,6 +189,44 @@ class PackedWaypoints(Sequence[Waypoint]):
                         self._feed[index])
 
 
+class ChainedWaypoints(Sequence[Waypoint]):
+    """Paths one after another as one path, without copying them: each part is a sequence of
+    waypoints, the first `skip` of which are left out, whose times are shifted by time_offset_s
+    (s). The limiter chains a path that continues the one it executes (`continue_path`);
+    indexing finds the part by bisection (the limiter reads one or two waypoints per period)."""
+
+    __slots__ = ("_ends", "_parts")
+
+    def __init__(self, first: Sequence[Waypoint]) -> None:
+        self._parts: list[tuple[Sequence[Waypoint], int, float]] = [(first, 0, 0.0)]
+        self._ends: list[int] = [len(first)]
+
+    def add(self, waypoints: Sequence[Waypoint], *, skip: int, time_offset_s: float) -> None:
+        self._parts.append((waypoints, skip, time_offset_s))
+        self._ends.append(self._ends[-1] + max(0, len(waypoints) - skip))
+
+    def __len__(self) -> int:
+        return self._ends[-1]
+
+    @overload
+    def __getitem__(self, index: int) -> Waypoint: ...
+    @overload
+    def __getitem__(self, index: slice) -> list[Waypoint]: ...
+
+    def __getitem__(self, index: int | slice) -> Waypoint | list[Waypoint]:
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        if index < 0:
+            index += len(self)
+        if not 0 <= index < len(self):
+            raise IndexError("waypoint index out of range")
+        part = bisect.bisect_right(self._ends, index)
+        waypoints, skip, offset = self._parts[part]
+        start = self._ends[part - 1] if part else 0
+        w = waypoints[index - start + skip]
+        return w if offset == 0.0 else replace(w, time_from_start_s=w.time_from_start_s + offset)
+
+
 @dataclass(frozen=True)
 class LimiterStep:
     """One control period of the limiter.
@@ -295,6 +337,22 @@ class CartesianLimiter:
         self._dwell_until = None
         self._goal = None  # set when the departure time toward waypoint 0 has come
         self._status, self._reason = CommandStatus.OK, "ok"
+
+    def continue_path(self, waypoints: Sequence[Waypoint], *, started_s_ago: float = 0.0) -> bool:
+        """Append waypoints (checked, as set_path's checked=True) to the path being executed when
+        their first is its last waypoint (the same x, y, beta): the motion blends on through that
+        waypoint instead of stopping there, as LinuxCNC runs a G64 program that arrives in pieces.
+        Their times count from started_s_ago (s) before now. O(1). Returns False, and changes
+        nothing, when no path is being executed or the first waypoint is not its last."""
+        if not self._path or not waypoints:
+            return False
+        last, first = self._path[-1], waypoints[0]
+        if (first.x, first.y, first.beta) != (last.x, last.y, last.beta):
+            return False
+        chain = self._path if isinstance(self._path, ChainedWaypoints) else ChainedWaypoints(self._path)
+        chain.add(waypoints, skip=1, time_offset_s=self._t - max(0.0, started_s_ago) - self._path_t0)
+        self._path = chain
+        return True
 
     def hold(self) -> None:
         """Drop the current move or path; decelerate to rest at max_accel and stay there."""

@@ -4,7 +4,9 @@ a dry run estimates with.
 A move under G61 is one ToolSetpoint that must arrive before the next; a run of moves under G64,
 or an arc's segments, goes as one ToolTrajectory (its corners blended by the controller) of at
 most MAX_TRAJECTORY_POINTS, the program's first one of at most FIRST_TRAJECTORY_POINTS so that
-motion starts at once; a dwell waits; a pause (M0/M1) asks the user or says why not.
+motion starts at once; a longer run goes in pieces, each sent once the controller has taken the
+one before and starting at its last waypoint, so that the controller continues the motion
+through it (no stop between pieces); a dwell waits; a pause (M0/M1) asks the user or says why not.
 The controller state is watched throughout (also during dwells): a latched halt, a fault or a
 refusal ends the run at once, naming the program line of the current or refused waypoint.
 Poses are (x m, y m, beta rad), feeds m/s, times s.
@@ -30,10 +32,11 @@ if TYPE_CHECKING:
 
 MAX_TRAJECTORY_POINTS = 2000
 """Most waypoints streamed as one ToolTrajectory; a longer blended run goes in pieces of this
-many, each sent when the one before has arrived (an exact stop between pieces: a ToolTrajectory
-replaces the current one, it cannot be appended to). The controller checks a trajectory's
-waypoints intake_points_per_period (50) per period before it moves: 2000 take 40 periods (80 ms
-at 500 Hz) at each stop; far below its max_trajectory_points (100 000)."""
+many, each sent when the controller has taken the one before, starting at that one's last
+waypoint: the controller then continues the motion through it (a ToolTrajectory that starts at
+the last waypoint of the one being executed is appended to it). The controller checks a
+trajectory's waypoints intake_points_per_period (50) per period: 2000 take 40 periods (80 ms at
+500 Hz) while the piece before is executed; far below its max_trajectory_points (100 000)."""
 
 FIRST_TRAJECTORY_POINTS = 50
 """Most waypoints of the program's first ToolTrajectory: the controller takes them within the
@@ -76,6 +79,15 @@ def blended_runs(steps: Sequence[ProgramStep], max_points: int = MAX_TRAJECTORY_
             current = []
     if current:
         yield current
+
+
+def continues_into(run: Sequence[ProgramStep], following: Sequence[ProgramStep] | None) -> bool:
+    """Whether a run of moves was cut by the size of a piece and the following run goes on with
+    the same blended motion: its last step blends and the following run is motion too (a run
+    ended by an exact stop, a dwell or a pause is not continued)."""
+    if following is None or len(run) < 2 or not run[-1].blend:
+        return False
+    return run[-1].kind not in ("dwell", "pause") and following[0].kind not in ("dwell", "pause")
 
 
 def _run_label(run: list[ProgramStep]) -> str:
@@ -143,7 +155,10 @@ def run_program(client: MachineClient, steps: list[ProgramStep], timeout_s: floa
     paused_s = 0.0
     runs = blended_runs(steps, first_points=FIRST_TRAJECTORY_POINTS)
     done = 0
-    for run in runs:
+    joint: ProgramStep | None = None  # the last waypoint of the piece this run continues
+    following = next(runs, None)
+    while following is not None:
+        run, following = following, next(runs, None)
         first, last = run[0], run[-1]
         done += len(run)
         label = _run_label(run)
@@ -168,28 +183,37 @@ def run_program(client: MachineClient, steps: list[ProgramStep], timeout_s: floa
         remaining = timeout_s - (time.monotonic() - t0 - paused_s)
         if remaining <= 0:
             raise errors.CommandTimeout(f"program timeout of {timeout_s:g} s reached at {label}")
-        feeds = [RAPID_FEED if step.kind == "rapid" else step.feed for step in run]
-        from_pose = start_pose(client) if client.get("state") is not None else (first.x, first.y, first.beta)
-        if len(run) == 1:
+        sent = run if joint is None else [joint, *run]  # a continuation starts where the piece before ends
+        feeds = [RAPID_FEED if step.kind == "rapid" else step.feed for step in sent]
+        if joint is not None:
+            from_pose = (joint.x, joint.y, joint.beta)
+        elif client.get("state") is not None:
+            from_pose = start_pose(client)
+        else:
+            from_pose = (first.x, first.y, first.beta)
+        if len(sent) == 1:
             stamp = client.send_setpoint(first.x, first.y, first.beta, feed=feeds[0])
         else:
             stamp = client.send_trajectory([(i * WAYPOINT_TIME_STEP_S, step.x, step.y, step.beta, feed)
-                                            for i, (step, feed) in enumerate(zip(run, feeds, strict=True))])
-        result = client.wait_result(stamp, remaining)
+                                            for i, (step, feed) in enumerate(zip(sent, feeds, strict=True))])
+        continued = continues_into(sent, following)
+        result = client.wait_result(stamp, remaining, until_taken=continued)
         if result.outcome == "timeout":
             raise errors.CommandTimeout(f"{label}: no arrival within the timeout ({result.reason})")
-        if not result.ok:
+        if not (result.ok or result.outcome == "taken"):
             where = label
             index = -1 if result.state is None else int(result.state.refused_index)
-            if len(run) > 1 and 0 <= index < len(run):  # name the program line of the refused waypoint
-                where = _where(run[index])
-            elif len(run) > 1 and result.state is not None:  # stopped on the way: where it was going
+            if len(sent) > 1 and 0 <= index < len(sent):  # name the program line of the refused waypoint
+                where = _where(sent[index])
+            elif len(sent) > 1 and result.state is not None:  # stopped on the way: where it was going
                 reference = result.state.reference_tool
-                where = _where(step_at(run, from_pose, (float(reference[0]), float(reference[1]),
-                                                        float(reference[2]))))
+                where = _where(step_at(sent, from_pose, (float(reference[0]), float(reference[1]),
+                                                         float(reference[2]))))
             return _stopped_verdict(where, result)
+        joint = last if continued else None
         if verbose:
-            print(f"[{done}/{len(steps)}] {label}: arrived ({last.x:.4f}, {last.y:.4f}, {last.beta:.4f}) "
+            what = "taken, the next piece continues it" if continued else "arrived"
+            print(f"[{done}/{len(steps)}] {label}: {what} ({last.x:.4f}, {last.y:.4f}, {last.beta:.4f}) "
                   f"in {result.elapsed_s:.2f} s", flush=True)
     return 0, f"program done: {len(steps)} steps in {time.monotonic() - t0:.1f} s"
 
