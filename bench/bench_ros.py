@@ -94,15 +94,23 @@ def _role_echo(seconds: float) -> None:
 
 def _role_observer(seconds: float, out: str) -> None:
     """Subscribe raw to every machine topic with the streams' QoS and take every sample (as a
-    recorder or a viewer does) until `out`.stop exists or `seconds` pass; write to `out` per topic
-    the count and the first and last source timestamps (ns) received."""
+    recorder or a viewer does) until `out`.stop exists, `seconds` pass or SIGTERM/SIGINT comes;
+    write to `out` per topic the count and the first and last source timestamps (ns) received."""
+    import signal
+
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
 
     from pkm_controller import conversions, topics
     from pkm_controller.bag import schemas
     from pkm_controller.nodes._realtime import TakenByLoop, never_called
 
-    rclpy.init()
+    # SIGTERM or SIGINT ends the loop like the stop file (with rclpy's handler the loop went on
+    # until its deadline: rclpy shut its context down and nothing looked at it).
+    ended = threading.Event()
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, lambda *_: ended.set())
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("bench_observer")
     group = TakenByLoop()
     subscriptions = {spec.name: node.create_subscription(
@@ -111,7 +119,7 @@ def _role_observer(seconds: float, out: str) -> None:
     seen: dict[str, list[int]] = {name: [0, 0, 0] for name in subscriptions}  # count, first, last
     stop = Path(out + ".stop")
     deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline and not stop.exists():
+    while time.monotonic() < deadline and not stop.exists() and not ended.is_set():
         for name, subscription in subscriptions.items():
             record = seen[name]
             with subscription.handle:
