@@ -20,7 +20,13 @@ import pytest
 from pkm_controller import conversions, kinematics, safety
 from pkm_controller.machine import dump_machine, load_machine
 from pkm_controller.safety import CommandStatus, WatchdogStatus
-from ros_client import MachineClient, stall_tolerant_machine, start_machine, stop_machine
+from ros_client import (
+    STALL_TOLERANT_SAFETY,
+    MachineClient,
+    stall_tolerant_machine,
+    start_machine,
+    stop_machine,
+)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -121,8 +127,10 @@ def test_silent_watchdog_halts_the_controller(band_machine):
     procs, client, _ = band_machine
     procs["watchdog"].send_signal(signal.SIGKILL)
     # At rest nothing is latched: the state shows the watchdog's silence while it lasts.
+    silence_s = STALL_TOLERANT_SAFETY["watchdog_timeout_s"] + 5.0  # its timeout, then a loaded host
     assert client.wait_for(lambda: client.get("state").status == CommandStatus.HALTED_BY_WATCHDOG
-                           and "watchdog silent" in client.get("state").reason, 5.0), client.get("state")
+                           and "watchdog silent" in client.get("state").reason, silence_s), \
+        client.get("state")
     ws = load_machine(None).workspace
     result = client.move(ws.center[0] + 0.05 * ws.side, ws.center[1], 0.0, timeout_s=10.0)
     # A command meanwhile is refused with the reason (REFUSED_HALTED, issue 9).
