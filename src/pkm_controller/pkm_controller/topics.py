@@ -35,10 +35,12 @@ class QosSpec:
 COMMAND_QOS = QosSpec(True, 10000, False, "commands: none may be lost, none replayed to late joiners")
 # High-rate streams (500 Hz to 1 kHz): reliable so that the recorder gets every sample. A reliable
 # writer drops what a stalled reader has not acknowledged once its history is full; stalls of
-# 0.2-0.4 s were measured on a loaded 2-core machine, and in CI runs on a host taking its cores
-# away (steal time) a node was starved for 2.26 s and the recorder lost 420 of 12 000 samples
-# of a 1 kHz stream with 1 s of history: keep 3 s at 1 kHz.
-STREAM_QOS = QosSpec(True, 3000, False, "control-rate stream: recorded losslessly, 3 s of slack")
+# 0.2-0.4 s were measured on a loaded 2-core machine, so keep 1 s of history at 1 kHz. (3 s was
+# tried after a CI run's recorder, starved for longer, lost 420 of 12 000 samples of a 1 kHz
+# stream: the next CI run failed 11 tests whose commands were never seen answered within 10 s,
+# which passed again with 1 s. Likely cause, not isolated: a Python client that follows several
+# streams and falls behind works up to the history's length in the past.)
+STREAM_QOS = QosSpec(True, 1000, False, "control-rate stream: recorded losslessly, 1 s of slack")
 # A node's state at a modest rate and on every change (PlantState, 10 Hz): reliable, volatile;
 # depth 10 keeps a second of it for the recorder.
 STATE_QOS = QosSpec(True, 10, False, "a node's state at ~10 Hz and on change: reliable, 1 s of history")
