@@ -155,7 +155,31 @@ def waypoint_problem(w: Waypoint) -> str:
     return ""
 
 
-class PackedWaypoints(Sequence[Waypoint]):
+class _WaypointSequence(Sequence[Waypoint]):
+    """A read-only sequence of waypoints made when indexed: subclasses give len and `_at(i)`
+    (0 <= i < len); negative indices and slices are handled here."""
+
+    __slots__ = ()
+
+    def _at(self, index: int) -> Waypoint:
+        raise NotImplementedError
+
+    @overload
+    def __getitem__(self, index: int) -> Waypoint: ...
+    @overload
+    def __getitem__(self, index: slice) -> list[Waypoint]: ...
+
+    def __getitem__(self, index: int | slice) -> Waypoint | list[Waypoint]:
+        if isinstance(index, slice):
+            return [self._at(i) for i in range(*index.indices(len(self)))]
+        if index < 0:
+            index += len(self)
+        if not 0 <= index < len(self):
+            raise IndexError("waypoint index out of range")
+        return self._at(index)
+
+
+class PackedWaypoints(_WaypointSequence):
     """A path of waypoints kept as columns of float64 (time s, x m, y m, beta rad, feed m/s; no
     dwell, the config's blend tolerance): 100 000 waypoints are 4 MB and no objects for the
     garbage collector to scan (its full collections would stretch a control period); a Waypoint
@@ -177,19 +201,12 @@ class PackedWaypoints(Sequence[Waypoint]):
     def __len__(self) -> int:
         return len(self._time)
 
-    @overload
-    def __getitem__(self, index: int) -> Waypoint: ...
-    @overload
-    def __getitem__(self, index: slice) -> list[Waypoint]: ...
-
-    def __getitem__(self, index: int | slice) -> Waypoint | list[Waypoint]:
-        if isinstance(index, slice):
-            return [self[i] for i in range(*index.indices(len(self)))]
+    def _at(self, index: int) -> Waypoint:
         return Waypoint(self._time[index], self._x[index], self._y[index], self._beta[index],
                         self._feed[index])
 
 
-class ChainedWaypoints(Sequence[Waypoint]):
+class ChainedWaypoints(_WaypointSequence):
     """Paths one after another as one path, without copying them: each part is a sequence of
     waypoints, the first `skip` of which are left out, whose times are shifted by time_offset_s
     (s). The limiter chains a path that continues the one it executes (`continue_path`);
@@ -208,18 +225,7 @@ class ChainedWaypoints(Sequence[Waypoint]):
     def __len__(self) -> int:
         return self._ends[-1]
 
-    @overload
-    def __getitem__(self, index: int) -> Waypoint: ...
-    @overload
-    def __getitem__(self, index: slice) -> list[Waypoint]: ...
-
-    def __getitem__(self, index: int | slice) -> Waypoint | list[Waypoint]:
-        if isinstance(index, slice):
-            return [self[i] for i in range(*index.indices(len(self)))]
-        if index < 0:
-            index += len(self)
-        if not 0 <= index < len(self):
-            raise IndexError("waypoint index out of range")
+    def _at(self, index: int) -> Waypoint:
         part = bisect.bisect_right(self._ends, index)
         waypoints, skip, offset = self._parts[part]
         start = self._ends[part - 1] if part else 0
