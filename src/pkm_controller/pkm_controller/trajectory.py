@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import bisect
 import math
+from abc import abstractmethod
 from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -161,8 +162,9 @@ class _WaypointSequence(Sequence[Waypoint]):
 
     __slots__ = ()
 
+    @abstractmethod
     def _at(self, index: int) -> Waypoint:
-        raise NotImplementedError
+        """The waypoint at index (0 <= index < len)."""
 
     @overload
     def __getitem__(self, index: int) -> Waypoint: ...
