@@ -8,6 +8,9 @@ the delivery delay unless `feedback_delay_periods` or `command_delay_periods` ad
 cross as the nodes' typed states carry them: the plant's state in fault reaches the controller
 (`ControllerInputs.plant_fault`, with the plant's stamp) the next period, and the controller's
 mode FAULT reaches the plant's scheduler (`set_controller_fault`), unless `link_faults` is false.
+A process descheduled for a while is `plant_running` or `controller_running` set false: the plant
+neither updates nor measures (the controller's commands queue up for it), the controller sends
+nothing.
 """
 
 from __future__ import annotations
@@ -83,6 +86,8 @@ class SimulatedMachine:
         self.deliver_feedback = True
         self.deliver_watchdog = True
         self.deliver_commands = True  # False: the plant gets no joint command (a cut link)
+        self.plant_running = True  # False: the plant's process is descheduled
+        self.controller_running = True  # False: the controller's process is descheduled
         self.plant_state: plant_model.PlantState | None = None  # the plant's newest state
         self.link_faults = link_faults
         self._plant_report: tuple[str, int] = ("", 0)  # the plant's fault reason and stamp (ns)
@@ -93,11 +98,17 @@ class SimulatedMachine:
     def step(self) -> controller_core.ControllerState | None:
         self.now_ns += self.period_ns
         now = self.now_ns
-        state = self.scheduler.update((now - T0_NS) * 1e-9)
-        self.plant_state = state
         stamp = T0_NS + round(self.scheduler.sim_t * 1e9)
-        measured = state.positions if state.feedback_valid else None
-        self._feedback.append(Feedback(stamp, measured))
+        if self.plant_running:
+            state = self.scheduler.update((now - T0_NS) * 1e-9)
+            self.plant_state = state
+            stamp = T0_NS + round(self.scheduler.sim_t * 1e9)
+            measured = state.positions if state.feedback_valid else None
+            self._feedback.append(Feedback(stamp, measured))
+        if not self.controller_running:
+            while len(self._feedback) > self.feedback_delay + 1:
+                self._feedback.popleft()  # woken, the controller takes the newest state only
+            return None
         feedback = self._feedback.popleft() if len(self._feedback) > self.feedback_delay else None
         verdict = None
         if feedback is not None and feedback.positions is not None:

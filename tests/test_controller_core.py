@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from pkm_controller import controller_core, safety
+from pkm_controller import controller_core, plant_core, safety
 from pkm_controller.controller_core import (
     CommandKind,
     ControllerConfig,
@@ -205,6 +205,27 @@ def test_a_late_period_catches_up_in_limiter_time_but_never_jumps() -> None:
     # The reference caught up 10 ms at most (max_catch_up_s): at most 0.2 m/s x 12 ms.
     assert 0.0 < state.reference_tool[0] - before <= 0.2 * 0.012 + 1e-9
 
+
+
+@pytest.mark.parametrize("stalled", ["plant", "controller"])
+@pytest.mark.parametrize("stall_s", [0.1, 0.4])
+def test_a_move_at_full_feed_rides_out_either_process_descheduled(stalled: str, stall_s: float) -> None:
+    """A loaded host deschedules one node for a while mid-move (below the feedback timeout): the
+    move goes on and arrives, nothing faults. A CI run's plant, stalled alone, faulted on
+    "following error 42.893 mm" (its scheduler jumped over the stall's commands)."""
+    machine = SimulatedMachine()
+    machine.run(0.05)
+    machine.send(setpoint(0.2, 0.0, 0.0, feed=0.2))
+    machine.run(0.3)
+    assert _tool_speed(machine) == pytest.approx(0.2, rel=0.02)
+    moving_from = len(machine.states)
+    setattr(machine, f"{stalled}_running", False)
+    machine.run(stall_s)
+    setattr(machine, f"{stalled}_running", True)
+    assert machine.run_until_arrived(3.0), machine.states[-1]
+    assert not [state.reason for state in machine.states[moving_from:]
+                if state.mode in (ControllerMode.FAULT, ControllerMode.HALTED)]
+    assert machine.scheduler.status().mode == plant_core.PlantMode.OK, machine.scheduler.status()
 
 def _moving_machine(**overrides: object) -> SimulatedMachine:
     """A machine 0.3 s into a move toward x = 0.2 m at 0.2 m/s (at full speed by then)."""

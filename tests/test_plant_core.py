@@ -58,9 +58,11 @@ def test_a_controller_gone_for_longer_than_the_wait_leaves_the_plant_in_real_tim
     for k in range(1, 101):
         scheduler.push(k * 0.002, ramp(k * 0.002), (0.05, 0.0, 0.0))
         scheduler.update(k * 0.002)
-    state = scheduler.update(1.0)
+    for k in range(101, 501):  # the plant's loop goes on, no command comes
+        state = scheduler.update(k * 0.002)
     assert scheduler.sim_t == pytest.approx(0.95)  # real time minus the wait
-    state = scheduler.update(1.5)
+    for k in range(501, 751):
+        state = scheduler.update(k * 0.002)
     assert state.stopping  # the model's command timeout: a controlled stop
     assert abs(state.velocities[0]) < 1e-6
 
@@ -68,8 +70,8 @@ def test_a_controller_gone_for_longer_than_the_wait_leaves_the_plant_in_real_tim
 def test_past_the_horizon_the_last_command_is_held_not_extrapolated() -> None:
     scheduler = make(extrapolation_horizon_s=0.01, input_wait_s=0.0)
     scheduler.push(0.002, ramp(0.002), (0.05, 0.0, 0.0))
-    scheduler.update(0.002)
-    state = scheduler.update(0.1)
+    for k in range(1, 51):
+        state = scheduler.update(k * 0.002)
     # Held at the command extrapolated by 10 ms, not by 98 ms.
     assert state.positions[0] == pytest.approx(ramp(0.012)[0], abs=2e-4)
 
@@ -245,9 +247,47 @@ def test_stale_commands_only_the_newest_is_applied() -> None:
     scheduler.update(1.0 + PERIOD)
     assert scheduler.stale_dropped == 49 and scheduler.queued == 0
     assert scheduler.sim_t == pytest.approx(1.0 + PERIOD - 0.1)  # the wait, no further behind
-    state = scheduler.update(1.15)
+    for k in range(2, 76):
+        state = scheduler.update(1.0 + k * PERIOD)
     assert state.true_positions[0] == pytest.approx(START[0] + 2e-4 * 50, abs=1e-5)
 
+
+
+@pytest.mark.parametrize("stall_s", [0.15, 0.4, 1.0])
+def test_commands_due_while_the_plant_itself_stalled_are_applied_in_order_not_jumped_to(
+        stall_s: float) -> None:
+    """A CI run: the plant's process alone descheduled mid-move while the controller's commands
+    queued up for it; the scheduler held the last command, dropped the queue as stale and jumped to
+    the newest one, v x stall at once: "following error 42.893 mm". A command due while the
+    plant's loop was not running is not late: the stall's commands are applied at their times."""
+    scheduler = make(input_wait_s=0.1)
+    t = cruise(scheduler, 0.5, late_s=0.0)
+    for k in range(1, round(stall_s / PERIOD) + 1):  # the plant is not running: they queue up
+        due = t + k * PERIOD
+        scheduler.push(due, ramp_at(due), (SPEED, 0.0, 0.0))
+    t += stall_s
+    state = scheduler.update(t)
+    assert not state.faults and not state.stopping, state.faults
+    assert scheduler.stale_dropped == 0 and scheduler.queued == 0
+    assert scheduler.sim_t == pytest.approx(t)
+    assert state.true_positions[0] == pytest.approx(ramp_at(t)[0], abs=1e-3)
+    t = cruise(scheduler, t + 0.2, late_s=0.0, t0=t)
+    assert not scheduler.update(t).faults
+
+
+def test_commands_late_while_the_plant_ran_are_still_stale() -> None:
+    """The rule above is about the plant's own stall only: commands that arrive a stall late while
+    the plant kept updating (a slow link) are stale, only the newest is applied."""
+    scheduler = make(input_wait_s=0.1)
+    t = cruise(scheduler, 0.5, late_s=0.0)
+    for _ in range(200):  # 0.4 s without a command, the plant updating every period
+        t += PERIOD
+        scheduler.update(t)
+    for k in range(1, 201):  # then those 0.4 s of commands in a burst
+        due = t - 0.4 + k * PERIOD
+        scheduler.push(due, (START[0] + SPEED * 0.5, START[1], START[2]), (0.0, 0.0, 0.0))
+    scheduler.update(t + PERIOD)
+    assert scheduler.stale_dropped >= 140
 
 # --- one owner --------------------------------------------------------------------------------
 

@@ -311,7 +311,8 @@ PLANT = ParameterTable(topics.PLANT_NODE, (
                   "(a late controller near the end of a move must not drag the axes past the goal)",
                   NON_NEGATIVE),
     ParameterSpec("input_wait_s", _SCHEDULER.input_wait_s,
-                  "the simulation runs up to this far behind real time while it waits for commands, s",
+                  "the simulation runs up to this far behind real time while it waits for commands "
+                  "(after a stall of the plant's own loop: for the commands due during it), s",
                   NON_NEGATIVE),
     ParameterSpec("drive_headroom", 1.5,
                   "drive velocity and acceleration capability / the machine's joint limits (>= 1): the "

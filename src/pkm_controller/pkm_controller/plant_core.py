@@ -14,13 +14,20 @@ not drag the axes past the goal).
 
 No backlog (issue 9): the wait is short (input_wait_s, 0.1 s by default, below the command
 timeout), and a command due before it is stale: of the stale commands taken together only the
-newest is applied, the others are dropped and counted. After any fault the queue is dropped and
-every axis decelerates to rest at its acceleration limit: on a fault of the plant itself
-(following error, travel), on its command timeout, and when the controller reports its own fault
-(`set_controller_fault`, from the controller's typed state), which also refuses every command
-until the controller leaves its fault. The simulation then runs in real time (there is nothing to
-wait for), so the travel after the fault is at most v^2 / (2 a_max) plus one period at the speed
-v the axis had when the plant learnt of it.
+newest is applied, the others are dropped and counted. A stall of the plant's own loop (its
+process descheduled, which a real drive's clock never is) is not lateness of the commands: after
+one longer than the wait, the wait counts from when the loop stopped, until the commands due
+during the stall have come (its middleware threads resume with it; at most input_wait_s after the
+loop resumed), and they are applied in order at their due times. Counted from now, a 0.4 s stall
+of the plant alone mid-move made the axes jump from the held position to the newest command,
+v x 0.4 s at once, and fault on their following error (a CI run: 42.9 mm).
+
+After any fault the queue is dropped and every axis decelerates to rest at its acceleration limit:
+on a fault of the plant itself (following error, travel), on its command timeout, and when the
+controller reports its own fault (`set_controller_fault`, from the controller's typed state),
+which also refuses every command until the controller leaves its fault. The simulation then runs
+in real time (there is nothing to wait for), so the travel after the fault is at most
+v^2 / (2 a_max) plus one period at the speed v the axis had when the plant learnt of it.
 
 `status()` sums it up as PlantState.msg carries it: mode (OK, STOPPING, FAULT), fault kind, reason.
 
@@ -62,12 +69,12 @@ class PlantStatus:
 class SchedulerConfig:
     """extrapolation_horizon_s: a command is extrapolated by its velocity for at most this long,
     then held (s). input_wait_s: the simulation runs up to this far behind real time while it
-    waits for late commands (s); a command due before that is stale (only the newest stale one
-    is applied). It bounds how old the plant's feedback is and how far the axes can travel on
-    commands already queued (0.1 s: below the command timeout; 0.5 s let the axes run on
-    68-140 mm after a controller fault, issue 9). max_queue: commands kept at most; older ones
-    are dropped first (a controller publishing into a stalled plant must not grow its memory
-    without bound)."""
+    waits for late commands (s); a command due more than this before now (after a stall of the
+    plant's own loop: before the stall) is stale, only the newest stale one is applied; 0 never
+    waits. It bounds how old the plant's feedback is and how far the axes can travel on commands
+    already queued (0.1 s: below the command timeout; 0.5 s let the axes run on 68-140 mm after a
+    controller fault, issue 9). max_queue: commands kept at most; older ones are dropped first (a
+    controller publishing into a stalled plant must not grow its memory without bound)."""
 
     extrapolation_horizon_s: float = 0.01
     input_wait_s: float = 0.1
@@ -100,6 +107,9 @@ class CommandScheduler:
         self._queue: collections.deque[tuple[float, Vec3, Vec3]] = collections.deque()
         self._last_command: tuple[Vec3, Vec3] | None = None
         self._held = False
+        self._last_update_s: float | None = None  # wall time of the previous update (s)
+        self._stall: tuple[float, float] | None = None  # (stopped s, resumed s) of this loop
+        self.stalls = 0  # stalls of this loop longer than input_wait_s
 
     def set_controller_fault(self, reason: str) -> None:
         """The controller's fault, from its typed state (reason; "" = not in fault). On a new
@@ -133,6 +143,7 @@ class CommandScheduler:
 
     def update(self, wall_s: float) -> PlantState:
         """Run the model toward real time wall_s (s) and return the measured state."""
+        waited_since = self._waited_since(wall_s)
         if self.stopped_by_fault:
             # Nothing to wait for and nothing to execute: the axes brake in real time, and the
             # reference follows them (as LinuxCNC's commanded position takes the feedback after a
@@ -146,7 +157,7 @@ class CommandScheduler:
                 self.command_t = self.sim_t
                 self._held = True
             return state
-        window_start = wall_s - self.config.input_wait_s
+        window_start = waited_since - self.config.input_wait_s
         newest = self._queue[-1][0] if self._queue else self.command_t
         target = min(wall_s, max(newest, window_start))
         queue = self._queue
@@ -159,7 +170,24 @@ class CommandScheduler:
             if self.model.faulted:
                 self.dropped += len(queue)
                 queue.clear()
-        return self._step_to(max(target, self.sim_t))
+        state = self._step_to(max(target, self.sim_t))
+        if self._stall is not None and self.command_t >= self._stall[1] - self.config.input_wait_s:
+            self._stall = None  # the stall's commands are in
+        return state
+
+    def _waited_since(self, wall_s: float) -> float:
+        """The time (s) the wait for late commands counts back from: now, but after a stall of
+        this loop longer than the wait, the time it stopped, until the commands due during the
+        stall have come (its process descheduled, the plant takes them only after it resumes) or
+        a wait after it resumed."""
+        wait = self.config.input_wait_s
+        last, self._last_update_s = self._last_update_s, wall_s
+        if self._stall is not None and wall_s >= self._stall[1] + wait:
+            self._stall = None  # waited long enough: what has not come is late on the link
+        if self._stall is None and last is not None and wait > 0.0 and wall_s - last > wait:
+            self._stall = (last, wall_s)
+            self.stalls += 1
+        return wall_s if self._stall is None else min(wall_s, self._stall[0])
 
     def status(self) -> PlantStatus:
         """Mode, fault kind and reason of the last update (see PlantState.msg)."""

@@ -299,6 +299,7 @@ class PlantNode(PkmNode):
         status.add("commands received [-]", self.scheduler.commands)
         status.add("commands queued [-]", self.scheduler.queued)
         status.add("stale commands superseded [-]", self.scheduler.stale_dropped)
+        status.add("own stalls longer than the input wait [-]", self.scheduler.stalls)
         status.add("commands refused (controller fault) [-]", self.scheduler.refused)
         loop = getattr(self, "loop_stats", None)
         if loop is not None:
