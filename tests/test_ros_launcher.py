@@ -123,11 +123,12 @@ def test_rate_sets_the_period_of_the_whole_machine(spawn):
         start = time.monotonic()
         first = {node: client.diagnostic_with_stamp(name) for node, name in LOOP_DIAGNOSTICS.items()}
         # Diagnostics come at 1 Hz (later when a busy node's executor is late): until each loop
-        # has a status made at least 2 s after the first one seen of it.
+        # has a status made at least 2 s after the first one seen of it. Up to 30 s: at 1 kHz the
+        # loops take most of the 2 cores, and a CI run's executors had not made one in 15 s.
         def spanned(node: str) -> bool:
             stamp = client.diagnostic_with_stamp(LOOP_DIAGNOSTICS[node])[1]
             return (conversions.time_to_ns(stamp) - conversions.time_to_ns(first[node][1])) >= 2e9
-        assert client.wait_for(lambda: all(spanned(node) for node in LOOP_DIAGNOSTICS), 15.0), \
+        assert client.wait_for(lambda: all(spanned(node) for node in LOOP_DIAGNOSTICS), 30.0), \
             [(node, client.diagnostic_with_stamp(name)[1]) for node, name in LOOP_DIAGNOSTICS.items()]
         for node, name in LOOP_DIAGNOSTICS.items():
             (s0, stamp0), (s1, stamp1) = first[node], client.diagnostic_with_stamp(name)
