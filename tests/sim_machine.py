@@ -88,6 +88,7 @@ class SimulatedMachine:
         self.deliver_commands = True  # False: the plant gets no joint command (a cut link)
         self.plant_running = True  # False: the plant's process is descheduled
         self.controller_running = True  # False: the controller's process is descheduled
+        self.plant_serving = True  # False: the plant's state does not name the controller yet
         self.plant_state: plant_model.PlantState | None = None  # the plant's newest state
         self.link_faults = link_faults
         self._plant_report: tuple[str, int] = ("", 0)  # the plant's fault reason and stamp (ns)
@@ -128,7 +129,8 @@ class SimulatedMachine:
             commands=commands,
             feedback=feedback if self.deliver_feedback else None,
             watchdog=verdict if self.deliver_watchdog else None,
-            plant_fault=plant_fault, plant_fault_stamp_ns=plant_stamp_ns if plant_fault else None))
+            plant_fault=plant_fault, plant_fault_stamp_ns=plant_stamp_ns if plant_fault else None,
+            plant_serving=self.plant_serving))
         status = self.scheduler.status()
         self._plant_report = (status.reason if status.mode == plant_core.PlantMode.FAULT else "", stamp)
         self.events.extend(outputs.events)

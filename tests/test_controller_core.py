@@ -227,6 +227,26 @@ def test_a_move_at_full_feed_rides_out_either_process_descheduled(stalled: str, 
                 if state.mode in (ControllerMode.FAULT, ControllerMode.HALTED)]
     assert machine.scheduler.status().mode == plant_core.PlantMode.OK, machine.scheduler.status()
 
+
+def test_until_the_plant_takes_its_commands_the_controller_holds_a_move_and_latches_nothing() -> None:
+    """A fresh machine's first move faulted ("following error -43.165 mm"): the plant had not yet
+    verified the controller's publisher and dropped its commands, then jumped to the first one it
+    took. Now the move is held (not latched, not refused) until the plant's state names the
+    controller, and then goes."""
+    machine = SimulatedMachine()
+    machine.plant_serving = False
+    machine.run(0.05)
+    start = machine.states[-1].reference_tool
+    machine.send(setpoint(0.1, 0.0, 0.0, feed=0.2))
+    state = machine.run(0.5)
+    assert state is not None and state.mode == ControllerMode.HALTED
+    assert state.status == CommandStatus.HALTED_BY_WATCHDOG
+    assert state.reason == controller_core.PLANT_NOT_SERVING
+    assert state.reference_tool == start
+    machine.plant_serving = True
+    assert machine.run_until_arrived(3.0), machine.states[-1]
+    assert machine.states[-1].reference_tool[0] == pytest.approx(0.1)
+
 def _moving_machine(**overrides: object) -> SimulatedMachine:
     """A machine 0.3 s into a move toward x = 0.2 m at 0.2 m/s (at full speed by then)."""
     machine = SimulatedMachine(**overrides)  # type: ignore[arg-type]

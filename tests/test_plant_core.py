@@ -275,6 +275,22 @@ def test_commands_due_while_the_plant_itself_stalled_are_applied_in_order_not_ju
     assert not scheduler.update(t).faults
 
 
+def test_after_its_own_stall_the_plant_waits_for_the_stalls_commands_at_most_its_command_timeout() -> None:
+    """The controller gone during the plant's stall: nothing of the stall comes; the simulation
+    waits at most the command timeout (0.2 s here) after the plant resumed, then runs in real
+    time again and brakes on the command timeout."""
+    scheduler = make(input_wait_s=0.1)
+    t = cruise(scheduler, 0.5, late_s=0.0)
+    t += 0.4
+    scheduler.update(t)  # resumed: waits for the stall's commands
+    assert scheduler.sim_t < t - 0.39
+    for _ in range(round(0.2 / PERIOD) + 1):
+        t += PERIOD
+        state = scheduler.update(t)
+    assert scheduler.sim_t == pytest.approx(t - 0.1)
+    assert state.stopping  # the command timeout, in the simulation's time
+    assert scheduler.stalls == 1
+
 def test_commands_late_while_the_plant_ran_are_still_stale() -> None:
     """The rule above is about the plant's own stall only: commands that arrive a stall late while
     the plant kept updating (a slow link) are stale, only the newest is applied."""

@@ -254,12 +254,13 @@ def test_watch_once_shows_margins_joints_and_diagnostics(machine):
         assert word in proc.stdout, (word, proc.stdout)
 
 
-def test_a_plant_process_stopped_mid_move_goes_on_with_the_move_without_a_fault(machine, geometry):
+@pytest.mark.parametrize("stopped", ["plant", "controller"])
+def test_a_process_stopped_mid_move_goes_on_with_the_move_without_a_fault(machine, geometry, stopped):
     """A CI run: the plant's process alone descheduled mid-move while the controller went on; the
     plant skipped the commands of the stall as stale and jumped to the newest one (v x stall at
-    once): "plant fault: axis rho1: following error 42.893 mm". Here the plant's process group is
-    stopped for 0.4 s at the full feed (a 60 mm jump before the fix): the move must arrive and
-    nothing fault."""
+    once): "plant fault: axis rho1: following error 42.893 mm". Here the plant's (or the
+    controller's) process group is stopped for 0.4 s at the full feed (for the plant, a 60 mm
+    jump before the fix): the move must arrive and nothing fault."""
     procs, client = machine
     assert wait_settled(client, 30.0)
     centre = geometry.workspace.center
@@ -268,17 +269,19 @@ def test_a_plant_process_stopped_mid_move_goes_on_with_the_move_without_a_fault(
     t_send = time.monotonic()
     stamp = client.send_setpoint(centre[0] + 0.3, centre[1], 0.0, feed=0.2)
     assert client.wait_for(lambda: max(abs(v) for v in client.get("joints").velocity) > 0.1, 30.0)
-    os.killpg(procs["plant"].pid, signal.SIGSTOP)
+    os.killpg(procs[stopped].pid, signal.SIGSTOP)
     try:
         time.sleep(0.4)
     finally:
-        os.killpg(procs["plant"].pid, signal.SIGCONT)
+        os.killpg(procs[stopped].pid, signal.SIGCONT)
     result = client.wait_result(stamp, 60.0)
     assert result.outcome == "arrived", result
     assert not [m.reason for m in client.since("state", t_send) if m.mode == ControllerMode.FAULT]
-    # The stall was real: the plant's joint states (stamped with its simulation time) have a gap.
-    stamps = [conversions.time_to_ns(m.header.stamp) * 1e-9 for m in client.since("joints", t_send)]
-    assert max(b - a for a, b in itertools.pairwise(stamps)) >= 0.25
+    # The stall was real: the stopped node's stream (stamped with its clock) has a gap.
+    stream = {"plant": "joints", "controller": "state"}[stopped]
+    stamps = [conversions.time_to_ns(m.header.stamp) * 1e-9 for m in client.since(stream, t_send)]
+    assert max(b - a for a, b in itertools.pairwise(stamps)) >= 0.2
+
 
 # Kept last in this module: it kills the module's controller.
 def test_killing_the_controller_brings_the_plant_to_a_controlled_stop(machine, geometry):

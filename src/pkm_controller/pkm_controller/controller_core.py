@@ -88,6 +88,9 @@ class ControllerMode(MessageEnum):
     FAULT = 5
 
 
+PLANT_NOT_SERVING = "plant not taking this controller's joint commands yet"
+"""The hold's reason while ControllerInputs.plant_serving is False."""
+
 _WATCHDOG_INPUT_PROBLEMS = (WatchdogStatus.STALE_INPUT, WatchdogStatus.INVALID_INPUT)
 """Watchdog verdicts about its inputs (not about the margins): stale inputs that halt."""
 
@@ -151,6 +154,11 @@ class ControllerInputs:
     plant_fault_stamp_ns: int | None = None
     """The header stamp of the plant state that reported plant_fault (ns, the system clock); a
     report stamped before the last reset_faults is not a new fault. None: unknown, it counts."""
+    plant_serving: bool = True
+    """The plant's newest state names this controller as the one whose joint commands it executes.
+    False holds the machine (PLANT_NOT_SERVING, not latched): a plant that has not yet verified
+    the controller's publisher drops its commands, and a move started then made the axes jump to
+    the first command it took (a fresh machine's first move: "following error -43.165 mm")."""
 
 
 @dataclass(frozen=True)
@@ -346,6 +354,7 @@ class ControllerCore:
         self.feedback_t_ns: int | None = None
         self._feedback_was_stale = False  # the last period's feedback was stale
         self.watchdog_verdict: WatchdogVerdict | None = None
+        self.plant_serving = True
         self.watchdog_t_ns: int | None = None
         self.reference: Vec3 | None = None
         self.reference_joints: Vec3 | None = None
@@ -467,6 +476,7 @@ class ControllerCore:
             self.watchdog_scale = scale if math.isfinite(scale) else 0.0
             if inputs.watchdog.status not in _WATCHDOG_INPUT_PROBLEMS:
                 self._watchdog_armed = True
+        self.plant_serving = inputs.plant_serving
         reported_anew = not self._from_before_reset(inputs.plant_fault_stamp_ns)
         if inputs.plant_fault and not self.fault_reason and reported_anew:
             self._fault(f"plant fault: {inputs.plant_fault}")
@@ -744,6 +754,8 @@ class ControllerCore:
 
     def _compose_scale(self, now_ns: int, feedback_stale: bool) -> float:
         scale, why = self._watchdog_scale(now_ns)
+        if not self.plant_serving:
+            scale, why = 0.0, PLANT_NOT_SERVING
         if feedback_stale:
             scale, why = 0.0, "joint_states stale"
         own, own_why = self._own_scale()

@@ -387,16 +387,17 @@ def controller_fault_from_cdr(data: bytes) -> str | None:
     return msg.reason or "controller in fault"
 
 
-def plant_fault_from_cdr(data: bytes) -> tuple[str, int] | None:
-    """(fault reason, header stamp in ns) of a PlantState's CDR: the reason when its state is
-    FAULT, "" for any other state; None when garbled."""
+def plant_fault_from_cdr(data: bytes) -> tuple[str, int, str] | None:
+    """(fault reason, header stamp in ns, the controller it serves) of a PlantState's CDR: the
+    reason when its state is FAULT, "" for any other state; None when garbled."""
     try:
         msg = cdr.decode_plant_state(data)
     except cdr.CdrError:
         return None
     if msg.state != plant_core.PlantMode.FAULT:
-        return "", msg.stamp_ns
-    return msg.reason or f"fault {plant_model.PlantFault.label_of(msg.fault_code)}", msg.stamp_ns
+        return "", msg.stamp_ns, msg.controller
+    reason = msg.reason or f"fault {plant_model.PlantFault.label_of(msg.fault_code)}"
+    return reason, msg.stamp_ns, msg.controller
 
 
 def plant_state_cdr(stamp_ns: int, status: plant_core.PlantStatus, *, controller: str,

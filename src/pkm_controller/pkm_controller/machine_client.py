@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pkm_controller import conversions, errors, topics
-from pkm_controller.controller_core import ControllerMode
+from pkm_controller.controller_core import PLANT_NOT_SERVING, ControllerMode
 from pkm_controller.safety import CommandStatus
 
 
@@ -300,7 +300,8 @@ class MachineClient:
         """Follow ControllerState until the command with `stamp` arrives or is refused, or the
         machine faults or latches a halt (at once, in states stamped after the command), or it
         stays halted by the watchdog near the margin band for halt_grace_s (s): the watchdog's
-        halt lets a motion away from the band go on, so a moment of it is not the end.
+        halt lets a motion away from the band go on, so a moment of it is not the end (the hold
+        of a machine whose plant does not take the controller's commands yet is waited out).
         until_taken: end as "taken" as soon as the controller follows the command (every point
         checked and accepted), without waiting for its arrival."""
         t0 = time.monotonic()
@@ -330,7 +331,9 @@ class MachineClient:
                     return MoveResult("refused", state.status, state.reason, state, elapsed)
                 if until_taken:
                     return MoveResult("taken", state.status, state.reason or "taken", state, elapsed)
-                if state.status == CommandStatus.HALTED_BY_WATCHDOG:
+                if state.status == CommandStatus.HALTED_BY_WATCHDOG and state.reason == PLANT_NOT_SERVING:
+                    halted_since = None  # a machine coming up: the move starts once the plant takes it
+                elif state.status == CommandStatus.HALTED_BY_WATCHDOG:
                     halted_since = halted_since or time.monotonic()
                     if time.monotonic() - halted_since > halt_grace_s:
                         return MoveResult("halted", state.status, state.reason, state, elapsed)

@@ -17,10 +17,12 @@ timeout), and a command due before it is stale: of the stale commands taken toge
 newest is applied, the others are dropped and counted. A stall of the plant's own loop (its
 process descheduled, which a real drive's clock never is) is not lateness of the commands: after
 one longer than the wait, the wait counts from when the loop stopped, until the commands due
-during the stall have come (its middleware threads resume with it; at most input_wait_s after the
-loop resumed), and they are applied in order at their due times. Counted from now, a 0.4 s stall
-of the plant alone mid-move made the axes jump from the held position to the newest command,
-v x 0.4 s at once, and fault on their following error (a CI run: 42.9 mm).
+during the stall have come (its middleware threads resume after its SCHED_FIFO loop, later on a
+busy host; at most the model's command timeout after the loop resumed, as long as the plant waits
+for a silent controller before it brakes), and they are applied in order at their due times.
+Counted from now, a 0.4 s stall of the plant alone mid-move made the axes jump from the held
+position to the newest command, v x 0.4 s at once, and fault on their following error (a CI run:
+42.9 mm).
 
 After any fault the queue is dropped and every axis decelerates to rest at its acceleration limit:
 on a fault of the plant itself (following error, travel), on its command timeout, and when the
@@ -179,10 +181,11 @@ class CommandScheduler:
         """The time (s) the wait for late commands counts back from: now, but after a stall of
         this loop longer than the wait, the time it stopped, until the commands due during the
         stall have come (its process descheduled, the plant takes them only after it resumes) or
-        a wait after it resumed."""
+        a command timeout after it resumed."""
         wait = self.config.input_wait_s
         last, self._last_update_s = self._last_update_s, wall_s
-        if self._stall is not None and wall_s >= self._stall[1] + wait:
+        patience = max(wait, self.model.config.command_timeout_s)
+        if self._stall is not None and wall_s >= self._stall[1] + patience:
             self._stall = None  # waited long enough: what has not come is late on the link
         if self._stall is None and last is not None and wait > 0.0 and wall_s - last > wait:
             self._stall = (last, wall_s)

@@ -120,6 +120,7 @@ class ControllerNode(PkmNode):
                                                         conversions.qos_profile(topics.STATE_QOS), raw=True,
                                                         callback_group=loop)
         self.plant_state_take = PublisherTake(self.plant_state_sub)
+        self.plant_serving = False  # no PlantState naming this controller seen yet
         self.plant_gate = plant_core.PublisherGate(f"{self.get_namespace().rstrip('/')}/{topics.PLANT_NODE}")
         self._check_publishers()
         self.create_timer(_GRAPH_CHECK_PERIOD_S, self._check_publishers)
@@ -166,15 +167,19 @@ class ControllerNode(PkmNode):
         """The ControllerInputs fields of the newest PlantState of the plant's own publisher: its
         fault reason ("" when none came or it is not in fault) and its stamp. Each sample in
         fault faults the core unless it already is, or the sample precedes the core's last reset:
-        after a reset, a plant still in fault faults the controller again with its next state."""
+        after a reset, a plant still in fault faults the controller again with its next state.
+        And whether the plant serves this controller (the newest state seen names it; not before
+        the first one): until then the core holds."""
         newest = None
         for data, gid in self.plant_state_take.take_all(_MAX_COMMANDS_PER_PERIOD):
             if self.plant_gate.admit(gid):
                 newest = data
         report = conversions.plant_fault_from_cdr(newest) if newest is not None else None
         if report is None:
-            return {}
-        return {"plant_fault": report[0], "plant_fault_stamp_ns": report[1]}
+            return {"plant_serving": self.plant_serving}
+        self.plant_serving = report[2] == self.get_fully_qualified_name()
+        return {"plant_fault": report[0], "plant_fault_stamp_ns": report[1],
+                "plant_serving": self.plant_serving}
 
     def _check_publishers(self) -> None:
         """Who publishes the plant state (executor thread, 2 Hz)."""
