@@ -387,7 +387,7 @@ def controller_fault_from_cdr(data: bytes) -> str | None:
     return msg.reason or "controller in fault"
 
 
-def plant_fault_from_cdr(data: bytes) -> tuple[str, int, str] | None:
+def plant_report_from_cdr(data: bytes) -> tuple[str, int, str] | None:
     """(fault reason, header stamp in ns, the controller it serves) of a PlantState's CDR: the
     reason when its state is FAULT, "" for any other state; None when garbled."""
     try:

@@ -174,7 +174,7 @@ class ControllerNode(PkmNode):
         for data, gid in self.plant_state_take.take_all(_MAX_COMMANDS_PER_PERIOD):
             if self.plant_gate.admit(gid):
                 newest = data
-        report = conversions.plant_fault_from_cdr(newest) if newest is not None else None
+        report = conversions.plant_report_from_cdr(newest) if newest is not None else None
         if report is None:
             return {"plant_serving": self.plant_serving}
         self.plant_serving = report[2] == self.get_fully_qualified_name()
