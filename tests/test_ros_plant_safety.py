@@ -131,7 +131,9 @@ def test_joint_commands_of_a_foreign_publisher_are_refused_and_it_is_named(machi
         assert result.outcome == "arrived", result
     finally:
         intruder.stop()
-    assert client.wait_for(lambda: not client.get("plant").foreign_publishers, 15.0)
+    # Up to 30 s: an intruder killed rather than stopped (a loaded host) leaves the graph only at
+    # the end of its participant's 20 s lease (a CI run: still named after 15 s).
+    assert client.wait_for(lambda: not client.get("plant").foreign_publishers, 30.0)
 
 
 def _stamp_s(msg) -> float:

@@ -22,6 +22,11 @@ from pkm_controller import conversions, errors, topics
 from pkm_controller.controller_core import PLANT_NOT_SERVING, ControllerMode
 from pkm_controller.safety import CommandStatus
 
+SERVICE_TIMEOUT_S = 10.0
+"""How long a service call waits for the service, then as long again for its answer (s): 5 s was
+too short three times in a row for a CI run's `./pkm reset` on a loaded host (the netns machine,
+its controller's executor starved); a machine that answers answers at once."""
+
 
 @dataclass(frozen=True)
 class MoveResult:
@@ -360,7 +365,7 @@ class MachineClient:
 
     # --- services and parameters -------------------------------------------------------------
 
-    def call(self, service: str, srv_type: Any, request: Any, timeout_s: float = 5.0) -> Any:
+    def call(self, service: str, srv_type: Any, request: Any, timeout_s: float = SERVICE_TIMEOUT_S) -> Any:
         """Call a service; None when it is not available or does not answer in time."""
         with self._lock:
             prepared = self._service_clients.get(service)
@@ -417,7 +422,7 @@ class MachineClient:
             if service not in self._service_clients:
                 self._service_clients[service] = self.node.create_client(Trigger, service)
 
-    def _trigger(self, service: str, timeout_s: float = 5.0) -> Any:
+    def _trigger(self, service: str, timeout_s: float = SERVICE_TIMEOUT_S) -> Any:
         """Call a Trigger service; its client is kept, so that a second call (a halt after a
         reset, on a loaded host) does not wait for discovery again."""
         from std_srvs.srv import Trigger
