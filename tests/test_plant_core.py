@@ -291,6 +291,18 @@ def test_after_its_own_stall_the_plant_waits_for_the_stalls_commands_at_most_its
     assert state.stopping  # the command timeout, in the simulation's time
     assert scheduler.stalls == 1
 
+
+def test_a_stall_while_no_command_was_coming_does_not_hold_the_simulation_back() -> None:
+    """A starting plant (no command admitted yet) stalled: nothing is due, so the simulation goes
+    on in real time (frozen, its states' stamps stopped and a demo run latched "joint_states
+    silent for 1.415 s")."""
+    scheduler = make(input_wait_s=0.1)
+    for k in range(1, 11):
+        scheduler.update(k * PERIOD)
+    scheduler.update(0.5)
+    assert scheduler.sim_t == pytest.approx(0.4)  # real time minus the wait, as before
+    assert scheduler.stalls == 0
+
 def test_commands_late_while_the_plant_ran_are_still_stale() -> None:
     """The rule above is about the plant's own stall only: commands that arrive a stall late while
     the plant kept updating (a slow link) are stale, only the newest is applied."""

@@ -16,10 +16,11 @@ No backlog (issue 9): the wait is short (input_wait_s, 0.1 s by default, below t
 timeout), and a command due before it is stale: of the stale commands taken together only the
 newest is applied, the others are dropped and counted. A stall of the plant's own loop (its
 process descheduled, which a real drive's clock never is) is not lateness of the commands: after
-one longer than the wait, the wait counts from when the loop stopped, until the commands due
-during the stall have come (its middleware threads resume after its SCHED_FIFO loop, later on a
-busy host; at most the model's command timeout after the loop resumed, as long as the plant waits
-for a silent controller before it brakes), and they are applied in order at their due times.
+one longer than the wait, while commands were coming up to it, the wait counts from when the loop
+stopped, until the commands due during the stall have come (its middleware threads resume after
+its SCHED_FIFO loop, later on a busy host; at most the model's command timeout after the loop
+resumed, as long as the plant waits for a silent controller before it brakes), and they are
+applied in order at their due times.
 Counted from now, a 0.4 s stall of the plant alone mid-move made the axes jump from the held
 position to the newest command, v x 0.4 s at once, and fault on their following error (a CI run:
 42.9 mm).
@@ -179,7 +180,8 @@ class CommandScheduler:
 
     def _waited_since(self, wall_s: float) -> float:
         """The time (s) the wait for late commands counts back from: now, but after a stall of
-        this loop longer than the wait, the time it stopped, until the commands due during the
+        this loop longer than the wait while commands were coming, the time it stopped, until the
+        commands due during the
         stall have come (its process descheduled, the plant takes them only after it resumes) or
         a command timeout after it resumed."""
         wait = self.config.input_wait_s
@@ -187,7 +189,12 @@ class CommandScheduler:
         patience = max(wait, self.model.config.command_timeout_s)
         if self._stall is not None and wall_s >= self._stall[1] + patience:
             self._stall = None  # waited long enough: what has not come is late on the link
-        if self._stall is None and last is not None and wait > 0.0 and wall_s - last > wait:
+        # Only when commands were coming up to the stall (the command in force due within a wait
+        # of it): otherwise nothing is due, and a frozen simulation would only stop the feedback's
+        # stamps (a demo run latched "joint_states silent for 1.415 s" while the plant, starting,
+        # still dropped the unverified controller's commands).
+        if self._stall is None and last is not None and wait > 0.0 and wall_s - last > wait \
+                and self.command_t >= last - wait:
             self._stall = (last, wall_s)
             self.stalls += 1
         return wall_s if self._stall is None else min(wall_s, self._stall[0])
