@@ -490,6 +490,55 @@ def test_plant_state(fields: dict[str, Any]) -> None:
     assert_decodes(cdr.decode_plant_state, msg, expected)
 
 
+# --- visualization_msgs/MarkerArray (the scene) ------------------------------------------------
+
+FLOAT32 = st.floats(width=32)
+POINT3 = st.tuples(FLOAT, FLOAT, FLOAT)
+RGBA = st.tuples(FLOAT32, FLOAT32, FLOAT32, FLOAT32)
+MARKER = st.builds(
+    cdr.MarkerData, ns=TEXT, marker_id=st.integers(-(2**31), 2**31 - 1), marker_type=st.integers(0, 12),
+    action=st.sampled_from([0, 2, 3]), position=POINT3, orientation=st.tuples(FLOAT, FLOAT, FLOAT, FLOAT),
+    scale=POINT3, color=RGBA, points=st.lists(POINT3, max_size=3), colors=st.lists(RGBA, max_size=3),
+    text=TEXT, lifetime_ns=DURATION, frame_locked=st.booleans())
+
+
+def marker_array_msg(stamp_ns: int, frame_id: str, markers: Sequence[cdr.MarkerData]) -> Any:
+    from geometry_msgs.msg import Point
+    from std_msgs.msg import ColorRGBA
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    def color(rgba: tuple[float, float, float, float]) -> ColorRGBA:
+        return ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+
+    array = MarkerArray()
+    for data in markers:
+        msg = Marker(header=header(stamp_ns, frame_id), ns=data.ns, id=data.marker_id, type=data.marker_type,
+                     action=data.action, lifetime=duration_msg(data.lifetime_ns),
+                     frame_locked=data.frame_locked, text=data.text)
+        p, q = msg.pose.position, msg.pose.orientation
+        p.x, p.y, p.z = data.position
+        q.x, q.y, q.z, q.w = data.orientation
+        msg.scale.x, msg.scale.y, msg.scale.z = data.scale
+        msg.color = color(data.color)
+        msg.points = [Point(x=x, y=y, z=z) for x, y, z in data.points]
+        msg.colors = [color(rgba) for rgba in data.colors]
+        array.markers.append(msg)
+    return array
+
+
+@SETTINGS
+@given(stamp_ns=STAMP, frame_id=TEXT, markers=st.lists(MARKER, max_size=4))
+@example(stamp_ns=0, frame_id="", markers=[])
+@example(stamp_ns=MAX_STAMP_NS, frame_id="pkm_base", markers=[
+    cdr.MarkerData("legs", 3, 5, 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), (0.012, 0.0, 0.0),
+                   (0.2, 0.4, 0.9, 1.0), [(0.1, 0.2, 0.0), (0.3, -0.1, 0.5)], [], ""),
+    cdr.MarkerData("label", 9, 9, 0, (0.1, 0.2, 0.3), (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.05),
+                   (1.0, 1.0, 1.0, 1.0), [], [], "margin 0.42")])
+def test_marker_array(stamp_ns: int, frame_id: str, markers: list[cdr.MarkerData]) -> None:
+    assert_encodes_like_rclpy(cdr.encode_marker_array(stamp_ns, frame_id, markers),
+                              marker_array_msg(stamp_ns, frame_id, markers))
+
+
 # --- errors ---------------------------------------------------------------------------------
 
 def sample_messages() -> dict[Callable[[bytes], Any], bytes]:

@@ -267,15 +267,16 @@ def test_marker_kinds_are_the_messages_type_codes():
 
 
 def test_marker_array_carries_every_marker_in_pkm_base():
-    from builtin_interfaces.msg import Time
-    from visualization_msgs.msg import Marker
+    from rclpy.serialization import deserialize_message
+    from visualization_msgs.msg import Marker, MarkerArray
 
     model, _ = scene_at(POSES[2])
     specs = model.markers()
-    array = conversions.scene_marker_array(specs, Time(sec=5, nanosec=7))
+    array = deserialize_message(conversions.scene_marker_array_cdr(specs, 5 * 10**9 + 7), MarkerArray)
     assert len(array.markers) == len(specs)
     for msg, spec in zip(array.markers, specs, strict=True):
-        assert msg.header.frame_id == topics.BASE_FRAME and msg.header.stamp.sec == 5
+        assert msg.header.frame_id == topics.BASE_FRAME
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (5, 7)
         assert (msg.ns, msg.id, msg.type, msg.action) == (spec.namespace, spec.marker_id, int(spec.kind),
                                                          Marker.ADD)
         assert [(p.x, p.y, p.z) for p in msg.points] == list(spec.points)

@@ -642,6 +642,14 @@ class _Writer:
         for text in texts:
             self.string(text)
 
+    def values(self, code: str, values: Sequence[float]) -> None:
+        """Consecutive primitives of one type (a fixed-size array, or the elements of a sequence
+        or of a struct sequence whose fields all have this type): aligned once, and only when
+        there is any (as Fast CDR does for an empty sequence)."""
+        if values:
+            self._align(min(struct.calcsize(code), 8))
+            self._data += struct.pack(f"<{len(values)}{code}", *values)
+
     def value(self) -> bytes:
         return bytes(self._data)
 
@@ -666,6 +674,65 @@ def encode_plant_state(*, stamp_ns: int, frame_id: str, state: int, fault_code: 
         return writer.value()
     except (struct.error, TypeError, UnicodeEncodeError) as error:
         raise _encoding_error("pkm_interfaces/PlantState", error) from error
+
+
+class MarkerData(NamedTuple):
+    """The fields of a visualization_msgs/Marker that a scene sets (the others stay at their
+    defaults: no texture, no UV coordinates, no mesh): ns, id, type and action (Marker's
+    constants), pose position (m) and orientation (quaternion x, y, z, w), scale (m), color
+    (r, g, b, a, 0..1), points (m), colors (one per point, or none), text, lifetime (ns; 0 = until
+    replaced), frame_locked."""
+
+    ns: str
+    marker_id: int
+    marker_type: int
+    action: int
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]
+    scale: tuple[float, float, float]
+    color: tuple[float, float, float, float]
+    points: Sequence[tuple[float, float, float]] = ()
+    colors: Sequence[tuple[float, float, float, float]] = ()
+    text: str = ""
+    lifetime_ns: int = 0
+    frame_locked: bool = False
+
+
+def encode_marker_array(stamp_ns: int, frame_id: str, markers: Sequence[MarkerData]) -> bytes:
+    """CDR of a visualization_msgs/MarkerArray whose markers all carry the header (stamp_ns ns
+    since the epoch, frame_id). Byte for byte what rclpy serialises for the same typed message,
+    at a fraction of the cost of building one (a scene of 20 markers: typed Marker objects and
+    their conversion in publish were most of the scene node's CPU)."""
+    try:
+        writer = _Writer()
+        writer.primitive("I", len(markers))
+        for marker in markers:
+            writer.time(stamp_ns)
+            writer.string(frame_id)
+            writer.string(marker.ns)
+            writer.values("i", (marker.marker_id, marker.marker_type, marker.action))
+            writer.values("d", (*marker.position, *marker.orientation, *marker.scale))
+            writer.values("f", marker.color)
+            writer.time(marker.lifetime_ns)
+            writer.primitive("?", marker.frame_locked)
+            writer.primitive("I", len(marker.points))
+            writer.values("d", [v for point in marker.points for v in point])
+            writer.primitive("I", len(marker.colors))
+            writer.values("f", [v for color in marker.colors for v in color])
+            writer.string("")  # texture_resource
+            writer.time(0)  # texture (sensor_msgs/CompressedImage): header stamp, frame_id, format, data
+            writer.string("")
+            writer.string("")
+            writer.primitive("I", 0)
+            writer.primitive("I", 0)  # uv_coordinates
+            writer.string(marker.text)
+            writer.string("")  # mesh_resource
+            writer.string("")  # mesh_file (visualization_msgs/MeshFile): filename, data
+            writer.primitive("I", 0)
+            writer.primitive("?", False)  # mesh_use_embedded_materials
+        return writer.value()
+    except (struct.error, TypeError, ValueError, OverflowError, UnicodeEncodeError) as error:
+        raise _encoding_error("visualization_msgs/MarkerArray", error) from error
 
 
 def _waypoint_layout(byte_order: str, offset: int) -> struct.Struct:

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any, SupportsInt, overload
+from typing import SupportsInt, overload
 
 from builtin_interfaces.msg import Duration as DurationMsg
 from builtin_interfaces.msg import Time as TimeMsg
-from geometry_msgs.msg import Point, PoseStamped, TransformStamped
+from geometry_msgs.msg import PoseStamped, TransformStamped
 from pkm_interfaces.msg import ControllerState, SingularityMargins, ToolSetpoint, ToolTrajectory, ToolWaypoint
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -27,9 +27,6 @@ from pkm_controller.bag.qos import QosProfileData
 from pkm_controller.kinematics import Margins, Thresholds, Vec3
 from pkm_controller.safety import WatchdogConfig
 from pkm_controller.watchdog_core import MarginReport
-
-if TYPE_CHECKING:  # imported where used: only the scene node needs them, the machine nodes load less
-    from visualization_msgs.msg import Marker, MarkerArray
 
 CONTROL_INPUT_QOS = topics.QosSpec(
     False, 5, False,
@@ -528,39 +525,23 @@ class MarginsEncoder:
 
 # --- the 3D scene -----------------------------------------------------------------------------
 
-def _color(color_class: Any, rgba: scene.Rgba) -> Any:
-    return color_class(r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]), a=float(rgba[3]))
+_IDENTITY = (0.0, 0.0, 0.0, 1.0)
+_MARKER_ADD = 0  # visualization_msgs/Marker ADD
 
 
-def scene_marker(spec: scene.MarkerSpec, stamp: TimeMsg, frame_id: str = topics.BASE_FRAME) -> Marker:
-    """visualization_msgs/Marker of a scene.MarkerSpec (ADD, identity orientation, lifetime 0 =
-    until replaced: every message carries the whole scene, so a marker is always replaced)."""
-    from std_msgs.msg import ColorRGBA
-    from visualization_msgs.msg import Marker
-
-    msg = Marker()
-    msg.header.stamp = stamp
-    msg.header.frame_id = frame_id
-    msg.ns = spec.namespace
-    msg.id = int(spec.marker_id)
-    msg.type = int(spec.kind)
-    msg.action = Marker.ADD
-    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in spec.position)
-    msg.pose.orientation.w = 1.0
-    msg.scale.x, msg.scale.y, msg.scale.z = (float(v) for v in spec.scale)
-    msg.color = _color(ColorRGBA, spec.color)
-    msg.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in spec.points]
-    msg.colors = [_color(ColorRGBA, c) for c in spec.colors]
-    msg.text = spec.text
-    return msg
+def scene_marker_data(spec: scene.MarkerSpec) -> cdr.MarkerData:
+    """The visualization_msgs/Marker fields of a scene.MarkerSpec: ADD, identity orientation,
+    lifetime 0 = until replaced (every message carries the whole scene, so a marker is always
+    replaced)."""
+    return cdr.MarkerData(spec.namespace, int(spec.marker_id), int(spec.kind), _MARKER_ADD, spec.position,
+                          _IDENTITY, spec.scale, spec.color, spec.points, spec.colors, spec.text)
 
 
-def scene_marker_array(specs: Sequence[scene.MarkerSpec], stamp: TimeMsg,
-                       frame_id: str = topics.BASE_FRAME) -> MarkerArray:
-    """visualization_msgs/MarkerArray of scene markers, all in frame_id (pkm_base), one stamp."""
-    from visualization_msgs.msg import MarkerArray
-
-    return MarkerArray(markers=[scene_marker(spec, stamp, frame_id) for spec in specs])
+def scene_marker_array_cdr(specs: Sequence[scene.MarkerSpec], stamp_ns: int,
+                           frame_id: str = topics.BASE_FRAME) -> bytes:
+    """CDR of the visualization_msgs/MarkerArray of scene markers, all in frame_id (pkm_base), one
+    stamp (ns since the epoch)."""
+    return cdr.encode_marker_array(stamp_ns, frame_id, [scene_marker_data(spec) for spec in specs])
 
 
 def tool_transform(pose: cdr.PoseStampedData, child_frame_id: str = topics.TOOL_FRAME) -> TransformStamped:

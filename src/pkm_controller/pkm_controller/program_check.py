@@ -20,6 +20,7 @@ watchdog guards them online in any case.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -38,6 +39,7 @@ from pkm_controller.trajectory import MIN_FEED, LimiterConfig
 _CLEAR = 1e-9
 
 _MOTION = ("move", "rapid")
+_POSE_FIELDS = tuple(ProgramStep._fields.index(name) for name in ("x", "y", "beta"))
 
 
 @dataclass(frozen=True)
@@ -88,12 +90,14 @@ def check_path(steps: Sequence[ProgramStep], geometry: Geometry,
     indices = [i for i, step in enumerate(steps) if step.kind in _MOTION]
     if not indices:
         return None
-    x = np.fromiter((steps[i].x for i in indices), dtype=np.float64, count=len(indices))
-    y = np.fromiter((steps[i].y for i in indices), dtype=np.float64, count=len(indices))
-    beta = np.fromiter((steps[i].beta for i in indices), dtype=np.float64, count=len(indices))
+    points = [steps[i] for i in indices]
+    # A ProgramStep is a tuple: itemgetter reads a field at C speed (a 220 000-point program:
+    # 50 ms instead of 80).
+    x, y, beta = (np.fromiter(map(operator.itemgetter(field), points), dtype=np.float64, count=len(points))
+                  for field in _POSE_FIELDS)
     clear = _clearly_ok(geometry, watchdog, x, y, beta)
     for j in np.flatnonzero(~clear).tolist():
-        step = steps[indices[j]]
+        step = points[j]
         verdict = check_pose(geometry, step.x, step.y, step.beta, watchdog)
         if not verdict.ok:
             return PathRefusal(indices[j], step, verdict)

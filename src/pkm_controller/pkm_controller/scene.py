@@ -14,8 +14,8 @@ Margin bands (`margin_band`, the machine's `Thresholds`, as the watchdog applies
 (green) above decelerate_threshold, DECELERATE (amber) below it, HALT (red) at or below
 halt_threshold, UNKNOWN (grey) without a finite margin.
 
-`conversions.scene_marker_array` turns MarkerSpecs into visualization_msgs/MarkerArray; the kinds
-are that message's type codes (MarkerKind).
+`conversions.scene_marker_array_cdr` turns MarkerSpecs into the CDR of a
+visualization_msgs/MarkerArray; the kinds are that message's type codes (MarkerKind).
 """
 
 from __future__ import annotations

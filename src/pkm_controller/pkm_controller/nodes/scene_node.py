@@ -89,16 +89,16 @@ class SceneNode(PkmNode):
         data = take_newest(self.margins_sub)
         margin = conversions.margin_from_cdr(data) if data is not None else None
         self.model.update(now, joints, pose_sample[1] if pose_sample else None, margin)
-        stamp = self.get_clock().now().to_msg()
-        self.scene_pub.publish(conversions.scene_marker_array(self.model.markers(), stamp))
+        stamp_ns = self.get_clock().now().nanoseconds
+        self.scene_pub.publish(conversions.scene_marker_array_cdr(self.model.markers(), stamp_ns))
         if pose_sample is not None:
             self.transform_pub.publish(conversions.tool_transform(pose_sample[0]))
         self.published += 1
 
     def _publish_path(self) -> None:
         # Sent even when unchanged: a viewer that connects later (volatile QoS) gets it within a period.
-        stamp = self.get_clock().now().to_msg()
-        self.path_pub.publish(conversions.scene_marker_array((self.model.path_marker(),), stamp))
+        stamp_ns = self.get_clock().now().nanoseconds
+        self.path_pub.publish(conversions.scene_marker_array_cdr((self.model.path_marker(),), stamp_ns))
 
     def _diag_scene(self, status: diagnostics.StatusBuilder) -> None:
         now = time.monotonic()
