@@ -97,7 +97,10 @@ def test_a_100000_waypoint_trajectory_is_taken_while_the_loop_keeps_running(mach
     answered_ns = conversions.time_to_ns(state.header.stamp)
     assert client.wait_for(lambda: _max_step_cpu_s(client, answered_ns) is not None, 10.0)
     step_cpu_s = _max_step_cpu_s(client, answered_ns)
-    assert step_cpu_s is not None and step_cpu_s < STEP_CPU_BOUND_S, f"a step used {step_cpu_s} s of CPU"
+    loop_status = client.diagnostic(topics.CONTROLLER_LOOP_STATUS)
+    assert step_cpu_s is not None and step_cpu_s < STEP_CPU_BOUND_S, (
+        f"a step used {step_cpu_s} s of CPU; loop: {[(kv.key, kv.value) for kv in loop_status.values]}; "
+        f"intake: {_intake_diagnostics(client)}")
     # Still responsive: a setpoint replaces the long trajectory and arrives.
     result = client.move(0.01, 0.0, 0.0, feed=0.1, timeout_s=30.0)
     assert result.outcome == "arrived", result
