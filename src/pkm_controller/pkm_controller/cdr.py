@@ -700,9 +700,10 @@ class MarkerData(NamedTuple):
 
 def encode_marker_array(stamp_ns: int, frame_id: str, markers: Sequence[MarkerData]) -> bytes:
     """CDR of a visualization_msgs/MarkerArray whose markers all carry the header (stamp_ns ns
-    since the epoch, frame_id). Byte for byte what rclpy serialises for the same typed message,
-    at a fraction of the cost of building one (a scene of 20 markers: typed Marker objects and
-    their conversion in publish were most of the scene node's CPU)."""
+    since the epoch, frame_id): the bytes rclpy serialises for the same typed message, its padding
+    zero where rclpy leaves it uninitialised, at a fraction of the cost of building one (a scene
+    of 20 markers: typed Marker objects and their conversion in publish were most of the scene
+    node's CPU)."""
     try:
         writer = _Writer()
         writer.primitive("I", len(markers))
