@@ -181,9 +181,8 @@ class CommandScheduler:
     def _waited_since(self, wall_s: float) -> float:
         """The time (s) the wait for late commands counts back from: now, but after a stall of
         this loop longer than the wait while commands were coming, the time it stopped, until the
-        commands due during the
-        stall have come (its process descheduled, the plant takes them only after it resumes) or
-        a command timeout after it resumed."""
+        commands due during the stall have come (its process descheduled, the plant takes them
+        only after it resumes) or a command timeout after it resumed."""
         wait = self.config.input_wait_s
         last, self._last_update_s = self._last_update_s, wall_s
         patience = max(wait, self.model.config.command_timeout_s)
