@@ -78,10 +78,13 @@ def _first_motions(bag: str, runs: list[dict[str, Any]]) -> None:
     from pkm_controller.bag.reader import read_bag
 
     raw, _ = read_bag(bag, {topics.CONTROLLER_STATE.name})
-    modes = [(m.log_time, cdr.decode_controller_state(m.data).mode) for m in raw]
+    states = [(m.log_time, cdr.decode_controller_state(m.data)) for m in raw]
     for run in runs:
-        first = next((t for t, mode in modes if t > run["t0_ns"] and mode in (2, 3)), None)
-        run["first_motion_s"] = None if first is None else (first - run["t0_ns"]) * 1e-9
+        first = next(((t, s.stamp_ns) for t, s in states if t > run["t0_ns"] and s.mode in (2, 3)), None)
+        run["first_motion_s"] = None if first is None else (first[0] - run["t0_ns"]) * 1e-9
+        # The controller's own stamp on that state: the recorder's log time can lag it when the
+        # recorder is short of CPU.
+        run["first_motion_stamp_s"] = None if first is None else (first[1] - run["t0_ns"]) * 1e-9
 
 
 def main() -> int:
@@ -135,6 +138,9 @@ def main() -> int:
                 "hung_after_ctrl_c": sum(1 for r in mine if r["hung_after_ctrl_c"]),
                 "first_motion_s": sorted(round(t, 2) for t in times),
                 "median_s": statistics.median(times) if times else None,
+                "median_by_controller_stamp_s": statistics.median(
+                    r["first_motion_stamp_s"] for r in mine if r["first_motion_stamp_s"] is not None)
+                if times else None,
                 "cpu_s_median": statistics.median(r["cpu_s"] for r in mine)}
 
     result = {"load_average": os.getloadavg(), "lines": args.lines, "viewer": args.foxglove,

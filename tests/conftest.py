@@ -160,3 +160,12 @@ def wait_for(predicate, timeout_s: float, interval_s: float = 0.05) -> bool:
             return True
         time.sleep(interval_s)
     return bool(predicate())
+
+
+def pytest_sessionfinish(session, exitstatus) -> None:
+    """The tests kill nodes with SIGKILL on purpose (supervision, crashed recorder): remove the
+    Fast DDS shared-memory files such processes leave, as `./pkm up` does (fastdds_shm: only
+    files whose lock nobody holds), so that runs on one host do not fill its RAM with them."""
+    from pkm_controller import fastdds_shm
+
+    fastdds_shm.remove_zombies(fastdds_shm.find_zombies())

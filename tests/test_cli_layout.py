@@ -15,7 +15,7 @@ from pkm_controller.cli.verb import Verb, discover_verbs
 
 VERBS = {"up", "move", "run", "halt", "resume", "enable", "reset", "watch", "view", "demo", "ik", "fk",
          "record", "replay", "bag info", "bag plot", "bag repair", "design workspace", "design leg",
-         "design export", "design plot"}
+         "design export", "design plot", "shm clean"}
 
 
 def test_every_verb_is_registered_once() -> None:

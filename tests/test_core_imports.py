@@ -17,7 +17,7 @@ CORE_MODULES = ["pkm_controller.kinematics", "pkm_controller.design", "pkm_contr
                 "pkm_controller.program_check",
                 "pkm_controller.controller_core", "pkm_controller.plant_core", "pkm_controller.watchdog_core",
                 "pkm_controller.cdr",
-                "pkm_controller.diagnostic_analyzers", "pkm_controller.scene"]
+                "pkm_controller.diagnostic_analyzers", "pkm_controller.scene", "pkm_controller.fastdds_shm"]
 
 _PROBE = r"""
 import importlib, json, sys

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from conftest import FAST_DISCOVERY, wait_for
+from pkm_controller import fastdds_shm
 from pkm_controller.machine import load_machine
 from ros_client import MachineClient, stall_tolerant_up_args
 
@@ -42,8 +43,16 @@ def _alive(pid: int) -> bool:
 
 def test_up_then_sigint_stops_everything_and_finalises_the_bag(spawn, tmp_path: Path):
     bag = tmp_path / "up_test.mcap"
+    # What a Fast DDS process killed with SIGKILL leaves (tests/test_ros_shm.py makes a real one):
+    # a segment whose lock nobody holds, an hour old. `./pkm up` removes it before it starts.
+    zombie = [fastdds_shm.SHM_DIRECTORY / f"fastrtps_{os.getpid():016x}{suffix}" for suffix in ("", "_el")]
+    for path in zombie:
+        path.write_bytes(b"")
+        os.utime(path, (time.time() - 3600.0, time.time() - 3600.0))
     up = spawn([*UP, "--run-name", "uptest", "--bag", str(bag)], timeout_s=90, name="up")
     assert wait_for(lambda: "machine up" in up.output() or not up.running(), 45.0), up.output()
+    assert "shared memory: removed" in up.output(), up.output()
+    assert not [path for path in zombie if path.exists()]
     pids = _pids(up.output())
     assert set(pids) == {"controller", "watchdog", "plant", "aggregator", "scene", "recorder"}, up.output()
     assert all(_alive(pid) for pid in pids.values())

@@ -65,6 +65,7 @@ class UpVerb(Verb):
             os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
             os.environ.pop("ROS_LOCALHOST_ONLY", None)
         print(f"discovery: {discovery_scope(os.environ)}", flush=True)
+        clean_shared_memory()
 
         options = LaunchOptions(machine_file=args.machine, only=args.only,
                                 single_process=args.single_process, record=not args.no_record,
@@ -123,6 +124,18 @@ class UpVerb(Verb):
         if silent:
             return EXIT_NODE_SILENT
         return EXIT_OK if stop_signals else EXIT_NOT_OK
+
+
+def clean_shared_memory() -> None:
+    """Remove what Fast DDS processes killed with SIGKILL left in /dev/shm (fastdds_shm: only
+    files whose lock nobody holds), saying so when there was any: a machine host that runs for
+    months does not fill its RAM with them."""
+    from pkm_controller import fastdds_shm
+
+    zombies = fastdds_shm.find_zombies()
+    if zombies:
+        fastdds_shm.remove_zombies(zombies)
+        print(f"shared memory: removed {fastdds_shm.summary(zombies)}", flush=True)
 
 
 def discovery_scope(environ: dict[str, str] | os._Environ[str]) -> str:
