@@ -95,6 +95,8 @@ def main() -> int:
     parser.add_argument("--lines", type=int, default=100_000)
     parser.add_argument("--foxglove", action="store_true",
                         help="also the live view and a Foxglove client on every channel")
+    parser.add_argument("--single-process", action="store_true",
+                        help="controller, watchdog and plant in one process (./pkm up --single-process)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -103,7 +105,7 @@ def main() -> int:
         tiny.write_text("G21 G90 G1 X1 Y0 F3000\n", encoding="utf-8")
         bag = str(Path(tmp) / "first_motion.mcap")
         launcher = Launcher(LaunchOptions(run_name="first_motion", bag_path=bag, quiet=True,
-                                          foxglove=args.foxglove,
+                                          foxglove=args.foxglove, single_process=args.single_process,
                                           foxglove_port=_free_port() if args.foxglove else 0))
         launcher.start()
         observer_out = str(Path(tmp) / "observer.json")
@@ -144,6 +146,7 @@ def main() -> int:
                 "cpu_s_median": statistics.median(r["cpu_s"] for r in mine)}
 
     result = {"load_average": os.getloadavg(), "lines": args.lines, "viewer": args.foxglove,
+              "single_process": args.single_process,
               "big": summary("big"), "floor (one-line program)": summary("tiny"),
               "runs": [{k: v for k, v in r.items() if k != "t0_ns"} for r in runs]}
     print(json.dumps(result) if args.json else json.dumps({k: v for k, v in result.items() if k != "runs"},
