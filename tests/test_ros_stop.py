@@ -165,6 +165,10 @@ def test_ctrl_c_on_run_before_its_first_move_sends_nothing(at_centre, geometry, 
     program.write_text("G21 G90 G64 F1200\n" + "".join(f"G1 X{x + i % 2:.3f} Y{y:.3f}\n"
                                                       for i in range(300_000)))
     sent_before = conversions.time_to_ns(client.get("state").last_command_stamp)
+    # The node of an earlier test's `./pkm run` that did not say goodbye stays in the graph for
+    # its lease (20 s): taken for this one's, it would send the SIGINT before this process is
+    # ready for it (the suspected cause of one exit by the signal, -2, in CI; not confirmed).
+    assert client.wait_for(lambda: "pkm_run" not in client.node.get_node_names(), 30.0)
     proc = _cli(tmp_path, "run-early", "run", str(program), "--timeout", "100")
     try:
         # Its client comes first, then the parse: once its node is seen, the client is being made
