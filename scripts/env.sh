@@ -20,7 +20,7 @@ export _ROS_WHEELS_BOOTSTRAP_COMPLETE=1
 # Discovery stays on this host unless the user chose otherwise (SUBNET for a machine split over
 # hosts, or their own ROS_STATIC_PEERS): a machine controller does not go onto the network by default.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
-# Fast DDS announces each participant every 0.5 s instead of 3 s, so that a new client finds the
+# Fast DDS announces each participant every 0.2 s instead of 3 s, so that a new client finds the
 # machine in under a second (config/fastdds_discovery.xml says what was measured); a profile of
 # the user's own wins.
 export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$PKM_ROOT/src/pkm_controller/config/fastdds_discovery.xml}"
