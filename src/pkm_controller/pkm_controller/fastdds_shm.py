@@ -84,7 +84,7 @@ def _files_of(directory: Path, lock_name: str, kind: str) -> tuple[Path, ...]:
 
 def find_zombies(directory: Path = SHM_DIRECTORY, now_s: float | None = None,
                  min_age_s: float = MIN_AGE_S) -> list[Zombie]:
-    """The zombie segments and ports in directory, oldest lock first: lock files (of a segment
+    """The zombie segments and ports in directory, by lock file name: lock files (of a segment
     or a port) older than min_age_s (s; against now_s, wall time, default now) whose lock is
     free. A segment or port with two lock files is listed once."""
     now_s = time.time() if now_s is None else now_s
