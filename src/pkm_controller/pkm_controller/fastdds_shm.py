@@ -50,9 +50,12 @@ class Zombie:
 
 
 def _lock_is_free(path: Path) -> bool:
-    """Whether nobody holds an flock on path (False also when it cannot be opened)."""
+    """Whether nobody holds an flock on path (True when there is no such file; False when it
+    cannot be opened)."""
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except FileNotFoundError:
+        return True
     except OSError:
         return False
     try:
@@ -66,20 +69,16 @@ def _lock_is_free(path: Path) -> bool:
         os.close(fd)
 
 
-def _size(path: Path) -> int:
-    """The size of path in bytes (0 when it is gone)."""
-    try:
-        return path.stat().st_size
-    except OSError:
-        return 0
-
-
-def _files_of(directory: Path, lock_name: str, kind: str) -> tuple[Path, ...]:
-    base = lock_name[:-3]  # without _el / _sl
-    names = [base, f"{base}_el", f"{base}_sl"]
-    if kind == "port":
-        names.append(f"sem.{base}_mutex")
-    return tuple(directory / name for name in names if (directory / name).exists())
+def _existing_files(directory: Path, names: list[str]) -> tuple[tuple[Path, ...], int]:
+    """Those of names that exist in directory, and their total size in bytes."""
+    files, size = [], 0
+    for name in names:
+        try:
+            size += (directory / name).stat().st_size
+        except OSError:
+            continue
+        files.append(directory / name)
+    return tuple(files), size
 
 
 def find_zombies(directory: Path = SHM_DIRECTORY, now_s: float | None = None,
@@ -104,14 +103,14 @@ def find_zombies(directory: Path = SHM_DIRECTORY, now_s: float | None = None,
                 continue
         except OSError:
             continue
-        lock = Path(entry.path)
+        locks = [f"{base}_el", f"{base}_sl"]
         # Every lock file of the base must be free: a port's reader holds _el, its writers _sl.
-        locks = [directory / f"{base}_el", directory / f"{base}_sl"]
-        if not all(_lock_is_free(path) for path in locks if path.exists()):
+        if not all(_lock_is_free(directory / name) for name in locks):
             continue
-        files = _files_of(directory, entry.name, kind)
-        found[base] = Zombie(kind, lock, files, sum(_size(path) for path in files))
-    return sorted(found.values(), key=lambda zombie: str(zombie.lock))
+        mutex = [f"sem.{base}_mutex"] if kind == "port" else []
+        files, size = _existing_files(directory, [base, *locks, *mutex])
+        found[base] = Zombie(kind, Path(entry.path), files, size)
+    return list(found.values())  # in the order of the sorted entries: by lock file name
 
 
 def remove_zombies(zombies: list[Zombie]) -> tuple[int, int]:
