@@ -198,3 +198,36 @@ def test_single_process_puts_every_override_after_every_parameter_file():
     overrides = [i for i, a in enumerate(argv) if a == "-p"]
     assert len(files) == 3 and overrides and max(files) < min(overrides)
     assert "publish_rate_hz:=1000.0" in argv and "control_rate_hz:=1000.0" in argv
+
+
+STUCK_NODE = """
+import time
+from pkm_controller.nodes._runner import ignore_stop_signals, record_stop_signals
+record_stop_signals()
+ignore_stop_signals()  # as a node does once its clean-up has begun
+print("stuck node up", flush=True)
+def stuck_in_its_clean_up():
+    while True:
+        time.sleep(0.05)
+stuck_in_its_clean_up()
+"""
+
+
+def test_a_child_that_outlives_sigint_and_sigterm_shows_its_stacks_then_is_killed(capsys):
+    # CI once saw a clean stop of `./pkm up` end with "watchdog (exit -9)" and nothing in the log
+    # to say where that node had been stuck for the 8 s of SIGINT and SIGTERM.
+    from pkm_controller.launcher import Launcher, LaunchOptions
+
+    launcher = Launcher(LaunchOptions(record=False, quiet=True))
+    child = launcher._spawn("aggregator", [sys.executable, "-c", STUCK_NODE], ("stuck_node",))
+    try:
+        assert wait_for(lambda: "stuck node up" in child.lines, 30.0), child.lines
+        codes = launcher.stop(grace_s=0.5)
+    finally:
+        if child.running():
+            child.popen.kill()
+    assert codes == {"aggregator": -signal.SIGKILL}
+    # faulthandler's dump, forwarded by the launcher before the kill, names the function.
+    assert any("in stuck_in_its_clean_up" in line for line in child.lines), child.lines
+    err = capsys.readouterr().err
+    assert f"aggregator (pid {child.pid}) did not stop within 3.5 s of SIGINT and SIGTERM" in err, err

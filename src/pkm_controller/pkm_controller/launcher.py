@@ -14,8 +14,9 @@ Readiness: a node is up when its first /diagnostics status ("<node>: ...") is se
 node publishes diagnostics within ~1 s of construction); the recorder is up when it prints
 `recording to <path>`. Stopping: controller first (the plant then brings the axes to a controlled
 stop), then the other machine nodes and the aggregator, recorder last; each child by its PID
-with SIGINT, then SIGTERM, then SIGKILL after timeouts. Children also get SIGTERM from the kernel
-if the launcher itself dies (PR_SET_PDEATHSIG).
+with SIGINT, then SIGTERM, then SIGKILL after timeouts; before SIGKILL a child is asked for the
+stacks of its threads (STACK_DUMP_SIGNAL), so that the log shows where it was stuck. Children also
+get SIGTERM from the kernel if the launcher itself dies (PR_SET_PDEATHSIG).
 
 One machine per domain (issue 9): before starting anything, `refuse_if_up()` watches the graph
 (machine_probe) and refuses when a node of a selected role (controller, watchdog, plant,
@@ -41,6 +42,7 @@ from pathlib import Path
 
 from pkm_controller import errors, live_view, topics
 from pkm_controller.machine_probe import ROLE_NODES, MachineProbe
+from pkm_controller.nodes import STACK_DUMP_SIGNAL
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 
@@ -69,6 +71,8 @@ NODE_EXECUTABLES = {name: name for name in NODES}
 """The console script of each node (setup.py; `ros2 run pkm_controller <executable>`), which
 launch/pkm.launch.py starts where `./pkm up` runs `python -m <module>`."""
 # Stop order: commands first (the plant stops the axes on its own), the recorder last.
+STACK_DUMP_WAIT_S = 0.5
+"""How long (s) the launcher waits for a child's stack dump to reach its log before SIGKILL."""
 STOP_ORDER = ("controller", "watchdog", "plant", "machine", "aggregator", "scene", "viewer", "recorder")
 
 
@@ -342,10 +346,14 @@ class Launcher:
         for wave in waves:
             # The recorder gets longer: it indexes and closes its bag on SIGINT.
             first_wait = grace_s * (3 if any(c.name == "recorder" for c in wave) else 1)
+            waited_s = 0.0
             for sig, wait_s in ((signal.SIGINT, first_wait), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
                 running = [c for c in wave if c.running()]
                 if not running:
                     break
+                if sig == signal.SIGKILL:
+                    self._dump_stacks(running, waited_s)
+                waited_s += wait_s
                 for child in running:
                     with contextlib.suppress(ProcessLookupError):
                         os.kill(child.pid, sig)
@@ -354,6 +362,17 @@ class Launcher:
                     with contextlib.suppress(subprocess.TimeoutExpired):
                         child.popen.wait(max(0.0, deadline - time.monotonic()))
         return {c.name: c.popen.poll() for c in ordered}
+
+    def _dump_stacks(self, children: Sequence[Child], waited_s: float) -> None:
+        """Before SIGKILL: ask each child for its threads' stacks (STACK_DUMP_SIGNAL, a node's
+        faulthandler) and give the output pump a moment to forward them, so that the log shows
+        where the child was stuck; say that it is being killed."""
+        for child in children:
+            print(f"{child.name} (pid {child.pid}) did not stop within {waited_s:g} s of SIGINT and "
+                  "SIGTERM: killing it; the stacks of its threads follow", file=sys.stderr, flush=True)
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(child.pid, STACK_DUMP_SIGNAL)
+        time.sleep(STACK_DUMP_WAIT_S)
 
     def __enter__(self) -> Launcher:
         self.start()

@@ -6,6 +6,7 @@ Kept out of the node classes so that each node file holds one node and nothing e
 
 from __future__ import annotations
 
+import faulthandler
 import gc
 import os
 import signal
@@ -27,6 +28,7 @@ from rclpy.utilities import ok, try_shutdown
 from pkm_controller.errors import ConfigError
 from pkm_controller.kinematics import Geometry
 from pkm_controller.machine import load_machine
+from pkm_controller.nodes import STACK_DUMP_SIGNAL
 from pkm_controller.nodes._realtime import HELPER_PRIORITY_OFFSET, ControlLoop, prioritise_threads
 from pkm_controller.parameters import ANY, MACHINE_FILE, ParameterSpec, ParameterTable
 
@@ -90,7 +92,9 @@ def record_stop_signals() -> list[int]:
     at (use with rclpy.init(..., signal_handler_options=SignalHandlerOptions.NO)). The handler
     takes no lock: anything that does can deadlock when the signal lands while this thread
     holds it. rclpy's own handlers shut the context down at the signal and raise
-    KeyboardInterrupt at the next one."""
+    KeyboardInterrupt at the next one. Also: STACK_DUMP_SIGNAL writes every thread's stack to
+    stderr (the launcher's last look at a child that does not stop)."""
+    faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)
     stop_requested: list[int] = []
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda received, _frame: stop_requested.append(received))
