@@ -3,7 +3,8 @@
 #   1. .venv with the exact pins of requirements.lock (skipped while the lock is unchanged);
 #   2. the repair of the ROS wheels' exported CMake paths (once per lock: .venv/.pkm-repaired);
 #   3. colcon build of pkm_interfaces and pkm_controller into ros_ws/ (skipped while the
-#      package sources are unchanged).
+#      package sources are unchanged);
+#   4. the bytecode of src/pkm_controller (skipped while no source is newer than it).
 # A second run does nothing but hash a few files. Pass -q to print only on work or failure.
 set -euo pipefail
 
@@ -131,4 +132,22 @@ if [ ! -f "$WS/install/share/pkm_interfaces/package.xml" ] || [ "$(cat "$WS/.pkm
   echo "$build_hash" > "$WS/.pkm-build"
 else
   say "ros_ws/install up to date"
+fi
+
+# --- 4. bytecode of the project's Python ---------------------------------------------------------
+# Python caches a module's bytecode in __pycache__ itself, unless PYTHONDONTWRITEBYTECODE is set
+# (it is in some containers and CI machines, this project's among them): then every process
+# compiles the project's modules from source again, measured at 0.1 s of CPU for each `./pkm`
+# client and each node start, on cores the machine's loops need. So they are compiled here, as pip
+# does for an installed package, and again when a source is newer than the last compilation.
+PKG="$ROOT/src/pkm_controller/pkm_controller"
+compiled="$PKG/__pycache__/.pkm-compiled"
+if [ ! -f "$compiled" ] || [ -n "$(find "$PKG" -name '*.py' -newer "$compiled" -print -quit)" ]; then
+  say "byte-compiling src/pkm_controller"
+  mkdir -p "$PKG/__pycache__"
+  touch "$compiled.new"  # stamped before: a source edited during the compilation is newer
+  "$VENV/bin/python" -m compileall -q "$PKG" > /dev/null
+  mv "$compiled.new" "$compiled"
+else
+  say "bytecode up to date"
 fi

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 from pathlib import Path
@@ -23,6 +24,29 @@ def test_second_bootstrap_is_a_no_op() -> None:
     assert ".venv up to date" in result.stdout
     assert "ros_ws/install up to date" in result.stdout
     assert "installing" not in result.stderr and "colcon build" not in result.stderr
+
+
+def test_bootstrap_leaves_the_bytecode_of_every_module_fresh() -> None:
+    # Under PYTHONDONTWRITEBYTECODE (set on this project's own CI machines) Python never writes
+    # the cache, and every process compiled the project's modules from source again: 0.1 s of CPU
+    # for each `./pkm` client and node start. The bootstrap compiles them, and again after an edit.
+    package = REPO_ROOT / "src" / "pkm_controller" / "pkm_controller"
+    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+    result = subprocess.run([str(REPO_ROOT / "scripts" / "bootstrap.sh"), "-q"], cwd=REPO_ROOT, env=env,
+                            capture_output=True, text=True, timeout=300, check=False)
+    assert result.returncode == 0, result.stderr
+    stale = []
+    for source in sorted(package.rglob("*.py")):
+        cached = Path(importlib.util.cache_from_source(str(source)))
+        header = cached.read_bytes()[:16] if cached.is_file() else b""
+        # PEP 552: magic, flags (0: checked by the source's mtime and size), mtime, size.
+        stat = source.stat()
+        expected = (importlib.util.MAGIC_NUMBER + (0).to_bytes(4, "little")
+                    + (int(stat.st_mtime) & 0xFFFFFFFF).to_bytes(4, "little")
+                    + (stat.st_size & 0xFFFFFFFF).to_bytes(4, "little"))
+        if header != expected:
+            stale.append(str(source.relative_to(package)))
+    assert stale == []
 
 
 def test_lock_pins_every_requirement_exactly() -> None:
