@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import bisect
 import enum
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -53,6 +54,7 @@ from pkm_controller import errors
 from pkm_controller.kinematics import (
     JOINT_NAMES,
     Geometry,
+    LastCall,
     SafetyLimits,
     Status,
     Vec3,
@@ -63,6 +65,7 @@ from pkm_controller.safety import (
     CommandStatus,
     HysteresisMonitor,
     MessageEnum,
+    Verdict,
     WatchdogConfig,
     WatchdogStatus,
     check_command_header,
@@ -321,6 +324,11 @@ class _Intake:
     last_time_s: float = -math.inf
 
 
+def _check_pose(geometry: Geometry, watchdog: WatchdogConfig, x: float, y: float, beta: float) -> Verdict:
+    """check_pose with the pose last (for LastCall)."""
+    return check_pose(geometry, x, y, beta, watchdog)
+
+
 class ControllerCore:
     """The IK controller (see the module docstring). Not thread-safe: one caller at a time."""
 
@@ -368,6 +376,10 @@ class ControllerCore:
         self._history: list[tuple[Vec3, Vec3]] = []  # (reference joints m, reference tool)
         self._history_max = max(16, round(config.history_s / config.period_s))
         self._events: list[Event] = []
+        # What each period evaluates again at rest (the same feedback, look-ahead pose and step).
+        self._feedback_fk = LastCall(functools.partial(direct_kinematics, geometry))
+        self._lookahead_margins = LastCall(functools.partial(margins, geometry))
+        self._step_check = LastCall(functools.partial(_check_pose, geometry, config.watchdog))
 
     # --- requests (services) ---------------------------------------------------------------
 
@@ -464,7 +476,7 @@ class ControllerCore:
     def _read_inputs(self, now_ns: int, inputs: ControllerInputs) -> None:
         feedback = inputs.feedback
         if feedback is not None and feedback.positions is not None:
-            fk = direct_kinematics(self.geometry, *feedback.positions)
+            fk = self._feedback_fk(*feedback.positions)
             self.feedback_joints = feedback.positions
             self.feedback_pose = fk.pose if fk.status == Status.OK else None
             self.feedback_stamp_ns = feedback.stamp_ns
@@ -745,7 +757,7 @@ class ControllerCore:
         assert self.limiter is not None and self.reference is not None
         speed = math.sqrt(sum(v * v for v in self.reference_velocity))
         ahead = self.limiter.lookahead(max(speed * self.config.lookahead_s, 1e-3))
-        m_next = margins(self.geometry, *ahead)
+        m_next = self._lookahead_margins(*ahead)
         thresholds = self.geometry.thresholds
         next_margin = combined_margin(m_next, thresholds)[0] if m_next is not None else math.nan
         decision = self.monitor.update(self.reference_margin, next_margin)
@@ -798,7 +810,7 @@ class ControllerCore:
         take it as the reference, or stop on the last good one."""
         assert self.limiter is not None and self.reference is not None
         pose = step.pose
-        verdict = check_pose(self.geometry, pose[0], pose[1], pose[2], self.config.watchdog)
+        verdict = self._step_check(pose[0], pose[1], pose[2])
         if verdict.status != CommandStatus.OK or verdict.joints is None:
             # The last line of defence: never send a pose that fails the checks; stop on the last
             # good one (an abrupt stop, but inside every limit).

@@ -35,9 +35,11 @@ Choices the spec leaves open (written down here, kept everywhere):
 from __future__ import annotations
 
 import math
+import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -553,6 +555,33 @@ def inverse_kinematics(geometry: Geometry, x: float, y: float, beta: float) -> I
 def margins(geometry: Geometry, x: float, y: float, beta: float) -> Margins | None:
     """All margins (dimensionless) of the pose (x, y, beta), or None where it is unreachable."""
     return _ik_core(geometry, x, y, beta)[3]
+
+
+_R = TypeVar("_R")
+_THREE_DOUBLES = struct.Struct("3d")
+
+
+class LastCall(Generic[_R]):
+    """A pure function of three floats (joints in m, or a pose in m, m, rad) with its last result
+    kept: called again with the same three values, bit for bit (0.0 and -0.0 differ), it returns
+    that result instead of computing it again. A machine at rest evaluates the same joints and the
+    same poses every period; each call site of a core keeps its own (the geometry and the
+    configuration are bound into `fn`, and do not change in a core's life). The results are frozen,
+    so sharing one between periods is safe."""
+
+    __slots__ = ("_fn", "_key", "_result")
+
+    def __init__(self, fn: Callable[[float, float, float], _R]) -> None:
+        self._fn = fn
+        self._key = b""
+        self._result: _R | None = None
+
+    def __call__(self, a: float, b: float, c: float) -> _R:
+        key = _THREE_DOUBLES.pack(a, b, c)
+        if key != self._key or self._result is None:
+            self._result = self._fn(a, b, c)
+            self._key = key
+        return self._result
 
 
 def _wrap_angle(angle: float) -> float:

@@ -28,13 +28,22 @@ Times are seconds on the caller's clock (the node passes its ROS time).
 
 from __future__ import annotations
 
+import functools
 import math
 import random
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 from pkm_controller import errors
-from pkm_controller.kinematics import JOINT_NAMES, Geometry, Status, Vec3, direct_kinematics, jacobians
+from pkm_controller.kinematics import (
+    JOINT_NAMES,
+    Geometry,
+    LastCall,
+    Status,
+    Vec3,
+    direct_kinematics,
+    jacobians,
+)
 from pkm_controller.safety import MessageEnum
 
 # Velocity below which a stopping axis counts as stopped (m/s).
@@ -258,6 +267,7 @@ class PlantModel:
         self._frozen: tuple[Vec3, Vec3] | None = None
         self._last_ferr: Vec3 = (0.0, 0.0, 0.0)
         self._effort_cache: tuple[Vec3, Vec3, Vec3] | None = None
+        self._measured_fk = LastCall(functools.partial(direct_kinematics, geometry))  # the same at rest
         self._fault_injection = config.faults
         self.set_faults(config.faults)
         # The first reading: quantised, without noise (the encoder's power-up value).
@@ -437,7 +447,7 @@ class PlantModel:
             positions = self._last_measured
             velocities = (self.axes[0].velocity, self.axes[1].velocity, self.axes[2].velocity)
             feedback_valid = True
-        fk = direct_kinematics(self.geometry, positions[0], positions[1], positions[2])
+        fk = self._measured_fk(positions[0], positions[1], positions[2])
         efforts: Vec3 = (math.nan, math.nan, math.nan)
         if fk.pose is not None:
             efforts = self._efforts(fk.pose)

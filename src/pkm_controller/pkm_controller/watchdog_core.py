@@ -15,10 +15,11 @@ Times: ns on the stamps' clock. Units: m, rad; margins dimensionless.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
-from pkm_controller.kinematics import Geometry, Margins, Status, Vec3, direct_kinematics, margins
+from pkm_controller.kinematics import Geometry, LastCall, Margins, Status, Vec3, direct_kinematics, margins
 from pkm_controller.safety import (
     HysteresisMonitor,
     StaleInputMonitor,
@@ -71,8 +72,11 @@ def lookahead_pose(reference: Vec3, velocity: Vec3, goal: Vec3 | None, horizon_s
 class SourceState:
     """The watchdog's view of one input: last pose, its margins, the status in force."""
 
-    def __init__(self, name: str, config: WatchdogConfig) -> None:
+    def __init__(self, name: str, config: WatchdogConfig, geometry: Geometry) -> None:
         self.name = name
+        # At rest the same pose and look-ahead come every period: each keeps its last margins.
+        self.margins_now = LastCall(functools.partial(margins, geometry))
+        self.margins_ahead = LastCall(functools.partial(margins, geometry))
         self.monitor = HysteresisMonitor(config)
         self.stale = StaleInputMonitor(config.stale_timeout_s)
         self.pose: Vec3 | None = None
@@ -94,8 +98,9 @@ class WatchdogCore:
         self.geometry = geometry
         self.config = config
         self.lookahead_s = lookahead_s
-        self.commanded = SourceState(COMMANDED, config)
-        self.measured = SourceState(MEASURED, config)
+        self.commanded = SourceState(COMMANDED, config, geometry)
+        self.measured = SourceState(MEASURED, config, geometry)
+        self._measured_fk = LastCall(functools.partial(direct_kinematics, geometry))
         self.events: list[tuple[WatchdogStatus, str]] = []
         """Status changes (new status, "<source>: <STATUS> (<reason>)"), for the log (the caller
         drains it)."""
@@ -115,7 +120,7 @@ class WatchdogCore:
         check reports it."""
         if joints is None:
             return None
-        fk = direct_kinematics(self.geometry, *joints)
+        fk = self._measured_fk(*joints)
         if fk.status != Status.OK or fk.pose is None:
             source = self.measured
             source.stale.feed(now_ns * 1e-9)
@@ -168,13 +173,13 @@ class WatchdogCore:
         source.pose, source.stamp_s = pose, t
         ahead = lookahead_pose(pose, velocity, goal, self.lookahead_s)
         thresholds = self.geometry.thresholds
-        m_now = pose_margins if pose_margins is not None else margins(self.geometry, *pose)
+        m_now = pose_margins if pose_margins is not None else source.margins_now(*pose)
         margin_now, binding = combined_margin(m_now, thresholds) if m_now is not None else (-math.inf,
                                                                                            "assembly")
         if ahead == pose:
             margin_next = margin_now
         else:
-            m_next = margins(self.geometry, *ahead)
+            m_next = source.margins_ahead(*ahead)
             margin_next = combined_margin(m_next, thresholds)[0] if m_next is not None else -math.inf
         decision = source.monitor.update(margin_now, margin_next)
         source.margins, source.margin, source.binding = m_now, margin_now, binding
