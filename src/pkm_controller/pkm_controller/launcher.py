@@ -70,9 +70,9 @@ NODE_MODULES = {name: f"pkm_controller.nodes.{name}_node" for name in NODES}
 NODE_EXECUTABLES = {name: name for name in NODES}
 """The console script of each node (setup.py; `ros2 run pkm_controller <executable>`), which
 launch/pkm.launch.py starts where `./pkm up` runs `python -m <module>`."""
-# Stop order: commands first (the plant stops the axes on its own), the recorder last.
 STACK_DUMP_WAIT_S = 0.5
 """How long (s) the launcher waits for a child's stack dump to reach its log before SIGKILL."""
+# Stop order: commands first (the plant stops the axes on its own), the recorder last.
 STOP_ORDER = ("controller", "watchdog", "plant", "machine", "aggregator", "scene", "viewer", "recorder")
 
 
