@@ -227,7 +227,9 @@ def test_a_child_that_outlives_sigint_and_sigterm_shows_its_stacks_then_is_kille
         if child.running():
             child.popen.kill()
     assert codes == {"aggregator": -signal.SIGKILL}
-    # faulthandler's dump, forwarded by the launcher before the kill, names the function.
-    assert any("in stuck_in_its_clean_up" in line for line in child.lines), child.lines
+    # faulthandler's dump, written before the kill, names the function; the launcher's output
+    # pump may still be reading it from the pipe.
+    assert wait_for(lambda: any("in stuck_in_its_clean_up" in line for line in child.lines), 10.0), \
+        child.lines
     err = capsys.readouterr().err
     assert f"aggregator (pid {child.pid}) did not stop within 3.5 s of SIGINT and SIGTERM" in err, err
