@@ -103,17 +103,38 @@ loaded host a normally scheduled holder was preempted for up to 335 ms (priority
 measured at 1 kHz under a load average of 7)."""
 
 
+UNPRIORITISED_THREAD_PREFIXES = ("dds.asyn.",)
+"""Threads left at normal scheduling (their names as Fast DDS sets them): the flow controller's
+sender thread. It has work only when a sample could not be delivered at once, typically to a
+subscriber that stopped taking (a SIGSTOPped `ros2 topic echo`, a starved viewer), and then it
+retries without sleeping (Fast DDS 2.14's FlowControllerImpl::run breaks out of its queue and
+loops). Under SCHED_FIFO that retry loop, one per machine process, kept the host's two cores
+and starved the very subscriber it waited for, so the machine never recovered: measured, a
+subscriber of every stream stopped for 4 s left the three machine processes' sender threads at
+18-30 % of a core each and the host at 194-204 % after it was continued."""
+
+
 def prioritise_threads(priority: int, logger: Any) -> None:
     """SCHED_FIFO at `priority` for every thread of this process that exists now (threads they
-    start later inherit it); logs once and does nothing when the system refuses."""
+    start later inherit it), but those of UNPRIORITISED_THREAD_PREFIXES; logs once and does
+    nothing when the system refuses."""
     if priority <= 0:
         return
     try:
-        tids = [int(t) for t in os.listdir("/proc/self/task")]
-        for tid in tids:
+        for tid in (int(t) for t in os.listdir("/proc/self/task")):
+            if _thread_name(tid).startswith(UNPRIORITISED_THREAD_PREFIXES):
+                continue
             os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, AttributeError, ValueError) as error:
         logger.warning(f"SCHED_FIFO {priority} for the process's threads refused ({error})")
+
+
+def _thread_name(tid: int) -> str:
+    try:
+        with open(f"/proc/self/task/{tid}/comm", encoding="utf-8") as comm:
+            return comm.read().strip()
+    except OSError:  # the thread has ended
+        return ""
 
 
 class LoopStats:
