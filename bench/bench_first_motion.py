@@ -80,7 +80,11 @@ def _first_motions(bag: str, runs: list[dict[str, Any]]) -> None:
     raw, _ = read_bag(bag, {topics.CONTROLLER_STATE.name})
     states = [(m.log_time, cdr.decode_controller_state(m.data)) for m in raw]
     for run in runs:
-        first = next(((t, s.stamp_ns) for t, s in states if t > run["t0_ns"] and s.mode in (2, 3)), None)
+        # Only inside the run's own window: after its Ctrl-C the benchmark's `./pkm move` back to
+        # the centre is SETPOINT mode too, and a run that never moved took that move's time.
+        window_end_ns = run["t0_ns"] + round(RUN_WATCH_S * 1e9)
+        first = next(((t, s.stamp_ns) for t, s in states
+                      if run["t0_ns"] < t < window_end_ns and s.mode in (2, 3)), None)
         run["first_motion_s"] = None if first is None else (first[0] - run["t0_ns"]) * 1e-9
         # The controller's own stamp on that state: the recorder's log time can lag it when the
         # recorder is short of CPU.
