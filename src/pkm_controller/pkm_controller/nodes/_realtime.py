@@ -352,13 +352,21 @@ class BackgroundTake:
     releases the GIL while rcl copies the sample), so the loop runs on meanwhile; only the copy
     into Python bytes holds the GIL (about 0.5 ms for 4 MB).
 
-    Samples keep their arrival order. A sample waits at most poll_s (s) plus its take in this
-    thread before the loop can drain it. start() after the node is made; stop() before the
-    subscription is destroyed (it joins the thread, then frees the take buffer)."""
+    Samples keep their arrival order. With the node's `context`, the thread sleeps in rcl_wait on
+    the subscription (the GIL released) until a sample comes, at most wait_s (s) at a time, so a
+    sample is taken as it arrives and an idle subscription costs nothing; polling every 2 ms
+    instead cost the controller about 5 % of a core at rest (py-spy, per-thread /proc). Without a
+    context, or when rclpy's wait set cannot be used (its context shut down), it polls every
+    poll_s (s). start() after the node is made; stop() before the subscription is destroyed (it
+    joins the thread, then frees the take buffer)."""
 
-    def __init__(self, subscription: Any, name: str, poll_s: float = 0.002) -> None:
+    def __init__(self, subscription: Any, name: str, context: Any = None, poll_s: float = 0.002,
+                 wait_s: float = 0.1) -> None:
+        self._subscription = subscription
         self._take = PublisherTake(subscription)
+        self._context = context
         self._poll_s = poll_s
+        self._wait_ns = round(wait_s * 1e9)
         self._taken: list[bytes] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -376,13 +384,45 @@ class BackgroundTake:
         return out
 
     def _run(self) -> None:
+        wait_set = self._new_wait_set()
+        # A wait that found nothing to take is followed by one poll_s sleep before the next
+        # wait: a subscription reported ready with nothing to take can then not make this
+        # SCHED_FIFO thread loop without sleeping.
+        waited_in_vain = False
         while not self._stop.is_set():
             taken = self._take.take_all(16)
             if taken:
                 with self._lock:
                     self._taken.extend(data for data, _gid in taken)
+                waited_in_vain = False
+            elif wait_set is not None and not waited_in_vain and self._wait_for_sample(wait_set):
+                waited_in_vain = True
             else:
                 self._stop.wait(self._poll_s)
+                waited_in_vain = False
+
+    def _new_wait_set(self) -> Any:
+        if self._context is None:
+            return None
+        try:
+            from rclpy.impl.implementation_singleton import rclpy_implementation
+
+            with self._context.handle:
+                return rclpy_implementation.WaitSet(1, 0, 0, 0, 0, 0, self._context.handle)
+        except Exception:  # rclpy without it, or a context already shut down: poll
+            return None
+
+    def _wait_for_sample(self, wait_set: Any) -> bool:
+        """Sleep until the subscription has a sample or wait_ns pass; False when the wait set
+        cannot be used (the context or the subscription is being destroyed)."""
+        try:
+            with self._subscription.handle, self._context.handle:
+                wait_set.clear_entities()
+                wait_set.add_subscription(self._subscription.handle)
+                wait_set.wait(self._wait_ns)
+            return True
+        except Exception:
+            return False
 
     def stop(self, timeout_s: float = 2.0) -> bool:
         """Stop and join the thread, then free the take buffer; False if it did not stop in time

@@ -108,7 +108,8 @@ class ControllerNode(PkmNode):
         self.trajectory_sub = self.create_subscription(ToolTrajectory, topics.TOOL_TRAJECTORY.name,
                                                        never_called, command, raw=True, callback_group=loop)
         # Taken in a thread of its own: a big trajectory takes longer to take than a period.
-        self.trajectory_take = BackgroundTake(self.trajectory_sub, "pkm_controller trajectory take")
+        self.trajectory_take = BackgroundTake(self.trajectory_sub, "pkm_controller trajectory take",
+                                              context=self.context)
         self.trajectory_take.start()
         self.joint_state_sub = self.create_subscription(JointState, topics.JOINT_STATES.name, never_called,
                                                         latest, raw=True, callback_group=loop)
