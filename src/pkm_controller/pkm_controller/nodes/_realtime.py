@@ -105,13 +105,13 @@ measured at 1 kHz under a load average of 7)."""
 
 UNPRIORITISED_THREAD_PREFIXES = ("dds.asyn.",)
 """Threads left at normal scheduling (their names as Fast DDS sets them): the flow controller's
-sender thread. It has work only when a sample could not be delivered at once, typically to a
-subscriber that stopped taking (a SIGSTOPped `ros2 topic echo`, a starved viewer), and then it
-retries without sleeping (Fast DDS 2.14's FlowControllerImpl::run breaks out of its queue and
-loops). Under SCHED_FIFO that retry loop, one per machine process, kept the host's two cores
-and starved the very subscriber it waited for, so the machine never recovered: measured, a
-subscriber of every stream stopped for 4 s left the three machine processes' sender threads at
-18-30 % of a core each and the host at 194-204 % after it was continued."""
+sender thread. It sends the repairs a reliable subscriber asks for when it fell behind or was
+stopped (a SIGSTOPped `ros2 topic echo`, a starved viewer), and when it cannot lock the writer or
+deliver, it tries again without sleeping (Fast DDS 2.14's FlowControllerImpl::run). Under
+SCHED_FIFO those loops, one per machine process, kept the host's two cores and starved the very
+subscriber they waited for: a subscriber of every stream stopped for 4 s left the three machine
+processes' sender threads at 18-30 % of a core each and the host at 194-204 % after it was
+continued; stopped for 8 s beside the live view, supervision stopped the machine (2 of 2)."""
 
 
 def prioritise_threads(priority: int, logger: Any) -> None:
