@@ -4,6 +4,7 @@ with the node's context it sleeps in rcl_wait until a sample comes instead of po
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 import pytest
@@ -25,8 +26,18 @@ def node():
     rclpy.try_shutdown(context=context)
 
 
-def _counted_take(take, calls: list[float]) -> None:
-    """Count the calls of the take (a spy on the real object; the take itself still runs)."""
+@contextlib.contextmanager
+def _running_take(node, with_context: bool):
+    """A started BackgroundTake on a raw subscription of node, and the times of its take calls
+    (a spy on the real object: the take itself still runs); stopped, and asserted stopped, after."""
+    from std_msgs.msg import String
+
+    from pkm_controller.nodes._realtime import BackgroundTake, TakenByLoop, never_called
+
+    subscription = node.create_subscription(String, "/pkm_test_background_take", never_called, 100,
+                                            raw=True, callback_group=TakenByLoop())
+    take = BackgroundTake(subscription, "test take", context=node.context if with_context else None)
+    calls: list[float] = []
     inner = take._take.take_all
 
     def counting(limit: int = 100_000):
@@ -34,26 +45,17 @@ def _counted_take(take, calls: list[float]) -> None:
         return inner(limit)
 
     take._take.take_all = counting
-
-
-def _take(node, with_context: bool):
-    from std_msgs.msg import String
-
-    from pkm_controller.nodes._realtime import BackgroundTake, TakenByLoop, never_called
-
-    subscription = node.create_subscription(String, "/pkm_test_background_take", never_called, 100,
-                                            raw=True, callback_group=TakenByLoop())
-    return BackgroundTake(subscription, "test take", context=node.context if with_context else None)
+    take.start()
+    try:
+        yield take, calls
+    finally:
+        assert take.stop()
 
 
 def test_with_the_context_an_idle_take_sleeps_and_a_sample_is_taken_as_it_comes(node):
     from std_msgs.msg import String
 
-    take = _take(node, with_context=True)
-    calls: list[float] = []
-    _counted_take(take, calls)
-    take.start()
-    try:
+    with _running_take(node, with_context=True) as (take, calls):
         time.sleep(1.0)
         idle_calls = len(calls)
         # Polling every 2 ms would be about 500 takes in that second; waits of 0.1 s about 20.
@@ -67,17 +69,9 @@ def test_with_the_context_an_idle_take_sleeps_and_a_sample_is_taken_as_it_comes(
         assert wait_for(lambda: got.extend(take.drain(100)) or len(got) == len(sent), 10.0), got
         # Raw CDR of a String: 4-byte header, 4-byte length, the text and its NUL.
         assert [data[8:-1].decode() for data in got] == sent
-    finally:
-        assert take.stop()
 
 
 def test_without_a_context_it_polls(node):
-    take = _take(node, with_context=False)
-    calls: list[float] = []
-    _counted_take(take, calls)
-    take.start()
-    try:
+    with _running_take(node, with_context=False) as (_take, calls):
         time.sleep(0.5)
-    finally:
-        assert take.stop()
     assert len(calls) > 60, len(calls)  # every 2 ms: about 250 in 0.5 s, fewer on a loaded host
