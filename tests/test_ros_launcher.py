@@ -119,9 +119,10 @@ def _loop_periods(status) -> int:
 def test_rate_sets_the_period_of_the_whole_machine(spawn):
     """`./pkm up --rate 1000`: every loop of the machine goes through 1000 periods a second (its
     own counters, on /diagnostics), and the controller's state, the plant's joint states and the
-    watchdog's margins come 1 ms apart (header stamps). The counters decide the rate: a Python
+    watchdog's margins come at 1 kHz (header stamps). The counters decide the rate: a Python
     client taking three 1 kHz streams on a loaded 2-core host drops most of their samples (in
-    CI: a median spacing of 2-4 ms), so the streams only have to show samples 1 ms apart."""
+    CI: a median spacing of 2-4 ms), so the streams only have to show samples an odd number of
+    ms apart, which a 500 Hz stream does not."""
     from pkm_controller import conversions
 
     up = spawn([*UP, "--rate", "1000", "--no-record"], timeout_s=90, name="up_rate")
@@ -148,11 +149,14 @@ def test_rate_sets_the_period_of_the_whole_machine(spawn):
             assert abs(rate - 1000.0) < 150.0, (node, f"{rate:.0f} periods/s")
         for key in ("state", "joints", "measured"):
             stamps = [conversions.time_to_ns(m.header.stamp) for m in client.since(key, start)]
-            spacings = [b - a for a, b in itertools.pairwise(stamps)]
-            # At 500 Hz only a wake-up after a late one comes 1 ms after it, seldom. Few are asked
-            # for: at 1 kHz the machine's SCHED_FIFO threads take most of 2 cores, and this
-            # ordinary process then got as few as 17 samples of a stream in 2 s.
-            assert sum(0.8e6 < d < 1.2e6 for d in spacings) >= 5, (key, "few samples 1 ms apart")
+            spacings_ms = [(b - a) * 1e-6 for a, b in itertools.pairwise(stamps)]
+            # Samples an odd number of ms apart (1, 3, 5 ... ms): at 1 kHz about half of them
+            # whichever samples the client drops; at 500 Hz only around a late wake-up (at most 1
+            # in 2 000 seen on a quiet host). Few are asked for: at 1 kHz the machine's SCHED_FIFO
+            # threads take most of 2 cores, and this ordinary process then got as few as 17
+            # samples of a stream in 2 s (a CI run: only 4 spacings within 0.2 ms of 1 ms).
+            odd = [d for d in spacings_ms if round(d) % 2 == 1 and abs(d - round(d)) < 0.3]
+            assert len(odd) >= 5, (key, "few samples an odd number of ms apart", len(spacings_ms))
     up.send_signal(signal.SIGINT)
     up.popen.wait(40)
     assert up.popen.returncode == 0, up.output()
