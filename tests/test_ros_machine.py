@@ -146,6 +146,40 @@ def test_plant_fault_stops_motion_and_is_reported(machine, geometry):
     assert back.outcome == "arrived", back
 
 
+def _passing(samples, target, tol: float, longest_gap_s: float = 0.05):
+    """The first time window (s, s) in which a sampled reference path of (t, x, y, beta) samples
+    (s, m, m, rad) passed within tol of target in (x, y) and in beta, or None. A client drops
+    samples on a loaded host (a CI run missed the 10 ms a blended waypoint is within tol), so
+    the path between two samples t_a < t_b is bounded, not assumed: moving at most v (m/s) and
+    w (rad/s), the fastest rates between samples closer than 5 ms times 1.5, any point p it
+    visits has |p - a| + |p - b| <= v (t_b - t_a), so it lies within v (t_b - t_a) / 2 of
+    the chord a-b, and likewise in beta. Gaps longer than longest_gap_s are not bridged (0: only
+    a sample itself within tol counts)."""
+    close = [(b[0] - a[0], a, b) for a, b in itertools.pairwise(samples) if 0 < b[0] - a[0] < 5e-3]
+    v = 1.5 * max((math.dist(a[1:3], b[1:3]) / gap for gap, a, b in close), default=0.0)
+    w = 1.5 * max((abs(a[3] - b[3]) / gap for gap, a, b in close), default=0.0)
+    for a, b in itertools.pairwise([*samples, None]):
+        if math.dist(a[1:3], target[:2]) < tol and abs(a[3] - target[2]) < tol:
+            return a[0], a[0]
+        if b is None or not 0 < b[0] - a[0] <= longest_gap_s:
+            continue
+        gap = b[0] - a[0]
+        beta_low, beta_high = sorted((a[3], b[3]))
+        beta_slack = 0.5 * max(w * gap - (beta_high - beta_low), 0.0) + tol
+        if (_segment_distance(target[:2], a[1:3], b[1:3]) <= tol + 0.5 * v * gap
+                and beta_low - beta_slack <= target[2] <= beta_high + beta_slack):
+            return a[0], b[0]
+    return None
+
+
+def _segment_distance(p, a, b) -> float:
+    """Distance from point p to the segment a-b in the plane (m)."""
+    ab = (b[0] - a[0], b[1] - a[1])
+    length2 = ab[0] ** 2 + ab[1] ** 2
+    u = 0.0 if length2 == 0 else min(max(((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / length2, 0.0), 1.0)
+    return math.dist(p, (a[0] + u * ab[0], a[1] + u * ab[1]))
+
+
 def test_streamed_trajectory_visits_its_waypoints_in_order(machine, geometry):
     """A ToolTrajectory of timed waypoints is executed in order, not before each waypoint's
     time_from_start, and ends at its last point (measured). Intermediate waypoints are passed
@@ -160,20 +194,19 @@ def test_streamed_trajectory_visits_its_waypoints_in_order(machine, geometry):
     stamp = client.send_trajectory(points)
     result = client.wait_result(stamp, 40.0)
     assert result.outcome == "arrived", result
-    states = client.since("state", t_send)
-    reached: list[float] = []
+    t_stamp = conversions.time_to_ns(stamp) * 1e-9
+    samples = [(conversions.time_to_ns(s.header.stamp) * 1e-9 - t_stamp, *s.reference_tool)
+               for s in client.since("state", t_send)]
     blend = 5e-4 + 1e-6
+    passed = []
     for index, (t_wp, x, y, beta, _feed) in enumerate(points):
-        tol = 1e-6 if index == len(points) - 1 else blend
-        hit = next((i for i, s in enumerate(states)
-                    if math.dist(s.reference_tool[:2], (x, y)) < tol
-                    and abs(s.reference_tool[2] - beta) < tol), None)
-        assert hit is not None, f"reference never reached waypoint at t={t_wp}"
-        stamp_s = states[hit].header.stamp.sec + 1e-9 * states[hit].header.stamp.nanosec
-        reached.append(stamp_s - (stamp.sec + 1e-9 * stamp.nanosec))
-    assert reached == sorted(reached), reached
-    for (t_wp, *_), t_reached in zip(points, reached, strict=True):
-        assert t_reached >= t_wp - 0.01, (t_wp, t_reached)
+        last = index == len(points) - 1  # where the reference comes to rest: sampled exactly
+        window = _passing(samples, (x, y, beta), 1e-6 if last else blend, 0.0 if last else 0.05)
+        assert window is not None, f"reference never reached waypoint at t={t_wp}"
+        # Not before its time: it may have been there as late as the window's end.
+        assert window[1] >= t_wp - 0.01, (t_wp, window)
+        passed.append(window)
+    assert [w[0] for w in passed] == sorted(w[0] for w in passed), passed
     fb = result.state.feedback_tool
     x_end, y_end, beta_end = points[-1][1:4]
     assert abs(fb[0] - x_end) < 1e-4 and abs(fb[1] - y_end) < 1e-4 and abs(fb[2] - beta_end) < 1e-3
