@@ -36,6 +36,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from pkm_controller import parameters
+
 SUBNET_PREFIX = "10.77.0."
 HOSTS = ("plant", "controller", "recorder")
 PORTS = {"plant": "pa", "controller": "pb", "recorder": "pc"}
@@ -178,7 +180,13 @@ class NetnsLab:
         for device in (tap, tap + "b", port):
             _run([*br, "link", "set", device, "up", "promisc", "on"])
         _run([*br, "link", "set", port, "nomaster"])
-        return ["ip", "netns", "exec", self.bridge_ns, sys.executable, str(DELAY_LINE), "--a", port,
+        # Above the machine's SCHED_FIFO loops (parameters.DEFAULT_REALTIME_PRIORITY): a wire is
+        # never descheduled. At normal scheduling the machine's threads held it off for over a
+        # second (lateness p99 1.1 s, 6 335 frames lost in the kernel), so the link it made was
+        # far worse than 20 ms, and a move in CI timed out.
+        priority = str(parameters.DEFAULT_REALTIME_PRIORITY + 10)
+        return ["ip", "netns", "exec", self.bridge_ns, "chrt", "--fifo", priority, sys.executable,
+                str(DELAY_LINE), "--a", port,
                 "--b", tap, "--delay-ms", f"{delay_ms:g}", "--loss-percent", f"{loss_percent:g}",
                 "--seed", str(seed)]
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from collections.abc import Iterator, Sequence
@@ -206,12 +207,14 @@ def reset(hosts: Hosts, only_if_faulted: bool = False) -> None:
     assert code == 0, out
 
 
-def recover(hosts: Hosts) -> None:
+def recover(hosts: Hosts) -> str:
     """What an operator does once the link is whole: reset the faults and resume a latched halt
-    (`./pkm resume` may answer 1 when nothing is latched: the move that follows decides)."""
+    (`./pkm resume` may answer 1 when nothing is latched: the move that follows decides). Returns
+    what resume printed."""
     reset(hosts)
     code, out = hosts.pkm("controller", "resume")
     assert code in (0, 1), out
+    return out
 
 
 def test_moves_arrive_across_hosts_and_the_recorder_host_bags_them(hosts):
@@ -267,10 +270,13 @@ class Impairment:
             argv = lab.insert_delay_line("plant", DELAY_MS, LOSS_PERCENT, seed=os.getpid())
             self.delay_line = self.hosts.start_argv(argv, "delay-line")
             assert wait_for(lambda: '"ready"' in text(self.delay_line), 30, 0.1), text(self.delay_line)
-            rtt = lab.ping_ms("controller", "plant", 5)
-            # Each way DELAY_MS: a round trip (the ones not lost) takes twice that, or more.
-            assert all(t >= 2 * DELAY_MS for t in rtt), rtt
-            self.measured = f"{DELAY_MS:g} ms delay and {LOSS_PERCENT:g} % loss each way; ping RTT ms {rtt}"
+            self.measured = f"{DELAY_MS:g} ms delay and {LOSS_PERCENT:g} % loss each way"
+            if shutil.which("ping"):
+                rtt = lab.ping_ms("controller", "plant", 5)
+                # Each way DELAY_MS: a round trip takes twice that, or more; all 5 lost (0.1 ** 5
+                # at this loss) would be a line that does not forward.
+                assert rtt and all(t >= 2 * DELAY_MS for t in rtt), rtt
+                self.measured += f"; ping RTT ms {rtt}"
         else:
             # A congested link: a tbf at 95 % of the measured load, with a 20 ms queue.
             out_kbit, in_kbit = lab.link_rates_kbit("plant", 1.0)
@@ -324,9 +330,9 @@ def test_impaired_plant_link_completes_or_holds_safely(hosts, kind, record_prope
         if state[1] in HALT_MODES:
             assert state[3], f"halt or fault without a reason: {state}"
     # The link is whole again: the machine recovers on command.
-    recover(hosts)
+    resumed = recover(hosts)
     code, out = hosts.move(GOALS[-1])
-    assert code == 0 and "arrived" in out, out
+    assert code == 0 and "arrived" in out, (out, resumed, hosts.states(t1)[-5:])
 
 
 def test_link_cut_holds_within_timeouts_and_does_not_resume_by_itself(hosts):
