@@ -120,3 +120,18 @@ def test_setup_installs_the_launch_file():
     assert LAUNCH_FILE.is_file()
     installed = REPO_ROOT / "ros_ws" / "install" / "share" / "pkm_controller" / "launch" / LAUNCH_FILE.name
     assert installed.read_text() == LAUNCH_FILE.read_text()  # colcon (make setup) installed it
+
+
+def test_the_launched_nodes_get_the_transport_pkm_up_gives_them(monkeypatch):
+    from pkm_controller import dds_transport
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.delenv("ROS_STATIC_PEERS", raising=False)
+    monkeypatch.delenv("FASTDDS_BUILTIN_TRANSPORTS", raising=False)
+    launched = _launched_nodes(monkeypatch)
+    assert launched
+    for node in launched:
+        env = node.kwargs["additional_env"]
+        assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT", node.kwargs["name"]
+        assert Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"]).name == dds_transport.MACHINE_LOOPBACK_PROFILE
+        assert Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"]).is_file()

@@ -4,13 +4,16 @@ parameter files and overrides, taken from the launcher's own table (pkm_controll
 launch_plan), so that the two cannot drift apart.
 
 Arguments: machine_file (default: the package's config/machine.yaml), record (true: also start the
-recorder), run_name (name of the bag). What only `./pkm up` does: the refusal of a second
-machine on the domain and the supervision of silent nodes (README "Safety and security").
+recorder), run_name (name of the bag). The nodes get the DDS transport `./pkm up` gives them (UDP
+only: pkm_controller.dds_transport) from the variables the launch was started with. What only
+`./pkm up` does: the refusal of a second machine on the domain and the supervision of silent
+nodes (README "Safety and security").
 """
 
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import yaml
 from ament_index_python.packages import get_package_share_directory
@@ -18,11 +21,14 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch_ros.actions import Node
 
 from launch import LaunchDescription
+from pkm_controller import dds_transport
 from pkm_controller.launcher import LaunchOptions, launch_plan
 
 
 def _nodes(context, *_args, **_kwargs):
     config_dir = os.path.join(get_package_share_directory("pkm_controller"), "config")
+    # The machine's processes on UDP only, as `./pkm up` runs them (pkm_controller.dds_transport).
+    transport = dds_transport.machine_transport(os.environ, Path(config_dir))
     options = LaunchOptions(machine_file=context.launch_configurations["machine_file"],
                             record=context.launch_configurations["record"].lower() == "true",
                             run_name=context.launch_configurations["run_name"])
@@ -37,7 +43,7 @@ def _nodes(context, *_args, **_kwargs):
         actions.append(Node(
             package="pkm_controller", executable=entry.executable, name=entry.node_name,
             parameters=[*(os.path.join(config_dir, f) for f in entry.params_files), overrides],
-            output="screen", emulate_tty=True))
+            output="screen", emulate_tty=True, additional_env=transport.environment))
     return actions
 
 

@@ -57,14 +57,19 @@ class UpVerb(Verb):
                                  "(default: discovery_wait_s of parameters.LAUNCHER, 3.5 s)")
 
     def main(self, args: argparse.Namespace) -> int:
-        from pkm_controller.launcher import Launcher, LaunchOptions
+        from pkm_controller import dds_transport
+        from pkm_controller.launcher import CONFIG_DIR, Launcher, LaunchOptions
 
         if args.network:
             # Going onto the network is an explicit choice: this process (its graph probe) and
             # every node it starts discover over the subnet.
             os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
             os.environ.pop("ROS_LOCALHOST_ONLY", None)
-        print(f"discovery: {discovery_scope(os.environ)}", flush=True)
+        transport = dds_transport.machine_transport(os.environ, CONFIG_DIR)
+        print(f"discovery: {discovery_scope(os.environ)}; machine transport: {transport.description}",
+              flush=True)
+        # Before any participant exists: this process's graph probe and every child use it.
+        os.environ.update(transport.environment)
         clean_shared_memory()
 
         options = LaunchOptions(machine_file=args.machine, only=args.only,
