@@ -38,10 +38,10 @@ STOPS = 2
 """Stopped and continued twice: one stop of the shared-memory version stalled a loop in 1 of 3 runs."""
 HALT_MODES = (int(ControllerMode.HALTED), int(ControllerMode.FAULT))
 LATENESS_BOUND_S = 1.5
-"""Above what a loop still waits here with UDP (0.54-0.66 s in 5 of 12 runs, in a publish waiting
-for the writer's lock while the continued subscriber's repairs go out: not removed), below the
-shared-memory waits (1 s a try, 2 tries: 1.0 and 2.0 s seen). The transport itself is asserted
-exactly (no shared memory, loopback sockets)."""
+"""Above what a loop still waits here with UDP (0.51-0.66 s in 5 of 12 runs: the plant's loop caught
+by py-spy in a publish waiting for the writer's lock, while the continued subscriber's repairs go
+out; not removed), below the shared-memory waits (1 s a try, 2 tries: 1.0 and 2.0 s seen). The
+transport itself is asserted exactly (no shared memory, loopback sockets)."""
 
 
 def _received(taker) -> list[dict]:

@@ -55,8 +55,11 @@ def test_the_fast_dds_sender_threads_of_the_machine_run_at_normal_priority(spawn
     assert up.running(), up.output()
     pids = {name: int(pid) for name, pid in re.findall(r"started (\w+) \(pid (\d+)\)", up.output())}
     for node in MACHINE_NODES:
+        # A node is "up" at its first diagnostics, which can come just before it starts its loop
+        # and prioritises its threads (a CI run: the plant's threads all SCHED_OTHER right then).
+        assert wait_for(lambda: any(policy == os.SCHED_FIFO for _, policy in _threads(pids[node]).values()),  # noqa: B023
+                        10.0), (node, _threads(pids[node]))
         threads = _threads(pids[node])
-        assert any(policy == os.SCHED_FIFO for _, policy in threads.values()), (node, threads)
         senders = [policy for name, policy in threads.values()
                    if name.startswith(UNPRIORITISED_THREAD_PREFIXES)]
         assert senders, (node, "no Fast DDS flow-controller thread found", threads)
