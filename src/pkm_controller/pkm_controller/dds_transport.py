@@ -9,8 +9,8 @@ stream SIGSTOPped for 5 s (Ctrl-Z on `ros2 topic echo` does the same): the contr
 late, 1 249 periods skipped, every stream silent for 2 s. Over UDP a subscriber that does not
 read only fills its own socket buffer, and the excess is dropped.
 
-What the machine's processes get, from the variables the user set (pure: `./pkm up` applies it
-to its own environment before any DDS participant exists, so its children inherit it):
+What the machine's processes get, from the variables the user set (pure: the launcher puts it
+into the environment of every process it starts; the launch file into each node's):
 
 - LOCALHOST (the default): ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT, under which rmw_fastrtps
   applies the XML profile as it is, and config/fastdds_machine_loopback.xml: UDP on 127.0.0.1

@@ -40,7 +40,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pkm_controller import errors, live_view, topics
+from pkm_controller import dds_transport, errors, live_view, topics
 from pkm_controller.machine_probe import ROLE_NODES, MachineProbe
 from pkm_controller.nodes import STACK_DUMP_SIGNAL
 
@@ -212,6 +212,8 @@ class Launcher:
         self.bag_path: str | None = None
         self.viewer_address: str | None = None
         self.probe: MachineProbe | None = None
+        self.transport = dds_transport.machine_transport(os.environ, CONFIG_DIR)
+        """The DDS transport of every process it starts (UDP only; their environment over ours)."""
 
     # --- the graph ---------------------------------------------------------------------------
 
@@ -244,6 +246,7 @@ class Launcher:
 
     def _spawn(self, name: str, argv: list[str], nodes: tuple[str, ...]) -> Child:
         popen = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                 env={**os.environ, **self.transport.environment},
                                  start_new_session=True, preexec_fn=_die_with_parent)
         child = Child(name, argv, popen, nodes)
         threading.Thread(target=self._pump, args=(child,), daemon=True).start()

@@ -57,21 +57,13 @@ class UpVerb(Verb):
                                  "(default: discovery_wait_s of parameters.LAUNCHER, 3.5 s)")
 
     def main(self, args: argparse.Namespace) -> int:
-        from pkm_controller import dds_transport
-        from pkm_controller.launcher import CONFIG_DIR, Launcher, LaunchOptions
+        from pkm_controller.launcher import Launcher, LaunchOptions
 
         if args.network:
             # Going onto the network is an explicit choice: this process (its graph probe) and
             # every node it starts discover over the subnet.
             os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
             os.environ.pop("ROS_LOCALHOST_ONLY", None)
-        transport = dds_transport.machine_transport(os.environ, CONFIG_DIR)
-        print(f"discovery: {discovery_scope(os.environ)}; machine transport: {transport.description}",
-              flush=True)
-        # Before any participant exists: this process's graph probe and every child use it.
-        os.environ.update(transport.environment)
-        clean_shared_memory()
-
         options = LaunchOptions(machine_file=args.machine, only=args.only,
                                 single_process=args.single_process, record=not args.no_record,
                                 run_name=args.run_name, bag_path=args.bag, rate_hz=args.rate,
@@ -87,6 +79,9 @@ class UpVerb(Verb):
         stop_signals: list[int] = []
         signal.signal(signal.SIGTERM, lambda signum, _frame: stop_signals.append(signum))
         launcher = Launcher(options)
+        print(f"discovery: {discovery_scope(os.environ)}; machine transport: "
+              f"{launcher.transport.description}", flush=True)
+        clean_shared_memory()
         try:
             launcher.refuse_if_up()  # MachineUpError: nothing started
         except BaseException:
