@@ -1,5 +1,6 @@
 """The machine processes' DDS transport settings (pkm_controller.dds_transport), pure: which
-variables `./pkm up` sets over the user's, and the loopback profile it points Fast DDS at."""
+variables `./pkm up --udp-only` sets over the user's, and the loopback profile it points Fast DDS
+at."""
 
 from __future__ import annotations
 
@@ -16,17 +17,24 @@ OURS = str(CONFIG_DIR / dds_transport.DISCOVERY_PROFILE)
 
 
 def test_localhost_gets_the_loopback_profile_under_the_system_default_range():
-    transport = dds_transport.machine_transport(
-        {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "FASTRTPS_DEFAULT_PROFILES_FILE": OURS}, CONFIG_DIR)
+    environ = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "FASTRTPS_DEFAULT_PROFILES_FILE": OURS}
+    transport = dds_transport.machine_transport(environ, CONFIG_DIR, True)
     assert transport.environment == {
         "ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT",
         "FASTRTPS_DEFAULT_PROFILES_FILE": str(CONFIG_DIR / dds_transport.MACHINE_LOOPBACK_PROFILE)}
     assert "127.0.0.1" in transport.description
 
 
+@pytest.mark.parametrize("scope", ["", "LOCALHOST", "SUBNET"])
+def test_by_default_nothing_changes(scope):
+    transport = dds_transport.machine_transport({"ROS_AUTOMATIC_DISCOVERY_RANGE": scope}, CONFIG_DIR, False)
+    assert transport.environment == {}
+    assert "shared memory" in transport.description
+
+
 @pytest.mark.parametrize("scope", ["", "SUBNET"])
 def test_subnet_gets_udp_only_builtin_transports(scope):
-    transport = dds_transport.machine_transport({"ROS_AUTOMATIC_DISCOVERY_RANGE": scope}, CONFIG_DIR)
+    transport = dds_transport.machine_transport({"ROS_AUTOMATIC_DISCOVERY_RANGE": scope}, CONFIG_DIR, True)
     assert transport.environment == {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
 
 
@@ -34,7 +42,7 @@ def test_a_copy_of_our_discovery_profile_counts_as_ours(tmp_path):
     copy = tmp_path / "installed.xml"
     copy.write_bytes((CONFIG_DIR / dds_transport.DISCOVERY_PROFILE).read_bytes())
     environ = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "FASTRTPS_DEFAULT_PROFILES_FILE": str(copy)}
-    transport = dds_transport.machine_transport(environ, CONFIG_DIR)
+    transport = dds_transport.machine_transport(environ, CONFIG_DIR, True)
     assert transport.environment["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
 
 
@@ -48,7 +56,7 @@ def test_a_copy_of_our_discovery_profile_counts_as_ours(tmp_path):
 ])
 def test_what_the_user_chose_is_left_alone(extra, why):
     environ = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", **extra}
-    transport = dds_transport.machine_transport(environ, CONFIG_DIR)
+    transport = dds_transport.machine_transport(environ, CONFIG_DIR, True)
     assert transport.environment == {}
     assert why in transport.description
 

@@ -122,13 +122,14 @@ def test_setup_installs_the_launch_file():
     assert installed.read_text() == LAUNCH_FILE.read_text()  # colcon (make setup) installed it
 
 
-def test_the_launched_nodes_get_the_transport_pkm_up_gives_them(monkeypatch):
+def test_udp_only_gives_the_launched_nodes_the_transport_pkm_up_gives_them(monkeypatch):
     from pkm_controller import dds_transport
 
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     monkeypatch.delenv("ROS_STATIC_PEERS", raising=False)
     monkeypatch.delenv("FASTDDS_BUILTIN_TRANSPORTS", raising=False)
-    launched = _launched_nodes(monkeypatch)
+    assert all(node.kwargs["additional_env"] == {} for node in _launched_nodes(monkeypatch))
+    launched = _launched_nodes(monkeypatch, udp_only="true")
     assert launched
     for node in launched:
         env = node.kwargs["additional_env"]

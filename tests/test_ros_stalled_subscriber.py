@@ -1,14 +1,15 @@
-"""Issue 9: a subscriber that stops reading never stalls the machine, and gets data again when it
-continues.
+"""Issue 9: with `./pkm up --udp-only`, a subscriber that stops reading does not stall the
+machine, and gets data again when it continues.
 
 What it answers: Fast DDS's shared-memory transport marks the port of a subscriber that has not
 read for 1 s as dead, and a writer that then publishes to it reopens the port and waits for its
 listener inside the publish call, up to 2 s. With a subscriber of every stream SIGSTOPped for 5 s
 (Ctrl-Z on `ros2 topic echo` does that), by hand: the controller's loop 2.0 s late (1 249 periods
 skipped), every stream silent 2 s, in 1 of 2 runs; this test before the change: the plant's loop
-1.0 s late in 1 of 3 runs. The machine's processes now use UDP only (pkm_controller.dds_transport):
-asserted on the real `./pkm up` in the default discovery range that no machine process maps
-Fast DDS's shared memory and every UDP socket of theirs is on 127.0.0.1; then, over two such
+1.0 s late in 1 of 3 runs. `--udp-only` runs the machine's processes on UDP only
+(pkm_controller.dds_transport; not the default: it costs the loops CPU, README "Transport").
+Asserted on the real `./pkm up --udp-only` in the default discovery range: no machine process
+maps Fast DDS's shared memory, every UDP socket of theirs is on 127.0.0.1; then, over two such
 stops, that no loop falls behind by as much as those waits, that nothing halts or faults, that
 the subscriber receives again once continued, and that a move then arrives."""
 
@@ -72,7 +73,7 @@ def _max_lateness_s(status) -> float:
 
 def test_a_stopped_subscriber_does_not_stall_the_machine_and_receives_again(spawn):
     up = spawn([sys.executable, "-m", "pkm_controller.cli.main", "up", *FAST_DISCOVERY,
-                *stall_tolerant_up_args(), "--no-record"], timeout_s=120, name="up")
+                *stall_tolerant_up_args(), "--no-record", "--udp-only"], timeout_s=120, name="up")
     assert wait_for(lambda: "machine up" in up.output() or not up.running(), 60.0), up.output()
     assert "machine transport: UDP on 127.0.0.1 only" in up.output(), up.output()
     for name, pid in re.findall(r"started (\w+) \(pid (\d+)\)", up.output()):

@@ -1,8 +1,9 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
   Fast DDS participant profile of the machine's own processes (controller, watchdog, plant,
-  aggregator, scene, recorder, live view) in the default, this-host-only discovery: `./pkm up`
-  (pkm_controller.dds_transport) sets it as FASTRTPS_DEFAULT_PROFILES_FILE with
+  aggregator, scene, recorder, live view) in the default, this-host-only discovery when they run
+  on UDP only: `./pkm up --udp-only` (pkm_controller.dds_transport) sets it as
+  FASTRTPS_DEFAULT_PROFILES_FILE with
   ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT for them, so that rmw_fastrtps applies it as it is.
   Clients (./pkm move, run, ros2 topic echo, Foxglove) keep LOCALHOST and find the machine as
   before: the same discovery ports on 127.0.0.1, announced every 0.2 s (fastdds_discovery.xml).
@@ -13,7 +14,8 @@
   it reopens the port and checks its listener, up to 1 s per try and two tries, inside the
   publish call: measured here, the controller's control loop 2.0 s late (1 249 periods skipped),
   every stream silent 2 s. A UDP send to a socket nobody reads only fills that socket's buffer
-  and is dropped, so the loops never wait on a subscriber.
+  and is dropped. Not the default: each publish then costs the loop thread one datagram per
+  subscriber (README, "Transport", for the measurements and what still waits).
 
   Loopback only: every socket on 127.0.0.1 (interfaceWhiteList), discovery by unicast to the
   participant ports of 127.0.0.1 (32 of them, as rmw's LOCALHOST), no multicast.

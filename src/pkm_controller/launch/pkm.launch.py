@@ -4,8 +4,8 @@ parameter files and overrides, taken from the launcher's own table (pkm_controll
 launch_plan), so that the two cannot drift apart.
 
 Arguments: machine_file (default: the package's config/machine.yaml), record (true: also start the
-recorder), run_name (name of the bag). The nodes get the DDS transport `./pkm up` gives them (UDP
-only: pkm_controller.dds_transport) from the variables the launch was started with. What only
+recorder), run_name (name of the bag), udp_only (true: the nodes on UDP only, as `./pkm up
+--udp-only`: pkm_controller.dds_transport). What only
 `./pkm up` does: the refusal of a second machine on the domain and the supervision of silent
 nodes (README "Safety and security").
 """
@@ -27,8 +27,9 @@ from pkm_controller.launcher import LaunchOptions, launch_plan
 
 def _nodes(context, *_args, **_kwargs):
     config_dir = os.path.join(get_package_share_directory("pkm_controller"), "config")
-    # The machine's processes on UDP only, as `./pkm up` runs them (pkm_controller.dds_transport).
-    transport = dds_transport.machine_transport(os.environ, Path(config_dir))
+    # udp_only:=true: the machine's processes on UDP only, as `./pkm up --udp-only` runs them.
+    transport = dds_transport.machine_transport(os.environ, Path(config_dir),
+                                                context.launch_configurations["udp_only"].lower() == "true")
     options = LaunchOptions(machine_file=context.launch_configurations["machine_file"],
                             record=context.launch_configurations["record"].lower() == "true",
                             run_name=context.launch_configurations["run_name"])
@@ -52,5 +53,7 @@ def generate_launch_description():
         DeclareLaunchArgument("machine_file", default_value="", description="machine YAML file"),
         DeclareLaunchArgument("record", default_value="true", description="start the recorder"),
         DeclareLaunchArgument("run_name", default_value="run", description="name of the recorded bag"),
+        DeclareLaunchArgument("udp_only", default_value="false",
+                              description="the nodes on UDP only, without Fast DDS shared memory"),
         OpaqueFunction(function=_nodes),
     ])

@@ -1,4 +1,5 @@
-"""The DDS transports of the machine's own processes: UDP only, never Fast DDS's shared memory.
+"""The DDS transports of the machine's own processes, on request (`./pkm up --udp-only`): UDP only,
+never Fast DDS's shared memory.
 
 Why (issue 9, "a loop that never waits on a subscriber"): Fast DDS's shared-memory transport,
 which rmw_fastrtps turns on for every participant of the LOCALHOST discovery range and which
@@ -9,8 +10,16 @@ stream SIGSTOPped for 5 s (Ctrl-Z on `ros2 topic echo` does the same): the contr
 late, 1 249 periods skipped, every stream silent for 2 s. Over UDP a subscriber that does not
 read only fills its own socket buffer, and the excess is dropped.
 
-What the machine's processes get, from the variables the user set (pure: the launcher puts it
-into the environment of every process it starts; the launch file into each node's):
+Why not by default: it costs the loops. Each publish then sends one UDP datagram per subscriber
+(recorder, viewer, clients) from the loop thread, and on loopback the sender's thread also runs
+the receiving side of the network stack. `bench_ros.py --moves 20 --layouts multi --rates 500
+--foxglove`, three pairs alternated with shared memory (December 18): 446, 273, 351 Hz held
+against 499.9, 401, 499.2 Hz; the controller's mean step 0.93-1.38 ms against 0.55-1.35 ms; the
+machine nodes 118-133 % of a core against 98-127 %; 19 of 20 moves faulted in one run.
+
+What the machine's processes get with udp_only, from the variables the user set (pure: the
+launcher puts it into the environment of every process it starts; the launch file into each
+node's):
 
 - LOCALHOST (the default): ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT, under which rmw_fastrtps
   applies the XML profile as it is, and config/fastdds_machine_loopback.xml: UDP on 127.0.0.1
@@ -57,9 +66,14 @@ def _is_ours(profile: str, config_dir: Path) -> bool:
         return False
 
 
-def machine_transport(environ: Mapping[str, str], config_dir: Path) -> MachineTransport:
+DEFAULT_DESCRIPTION = "shared memory and UDP (rmw's default; --udp-only leaves shared memory out)"
+
+
+def machine_transport(environ: Mapping[str, str], config_dir: Path, udp_only: bool) -> MachineTransport:
     """The transport settings of the machine's processes for the user's environment `environ`;
-    config_dir holds the XML profiles (launcher.CONFIG_DIR)."""
+    config_dir holds the XML profiles (launcher.CONFIG_DIR). Without udp_only: nothing changed."""
+    if not udp_only:
+        return MachineTransport({}, DEFAULT_DESCRIPTION)
     scope = environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "")
     kept = "the transports the environment sets"
     if environ.get("RMW_IMPLEMENTATION", "") not in FASTDDS_RMWS:

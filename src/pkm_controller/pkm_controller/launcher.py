@@ -100,6 +100,8 @@ class LaunchOptions:
     """How long the graph is watched for a machine already up (s); None = parameters.LAUNCHER."""
     silence_timeout_s: float | None = None
     """A node without diagnostics this long is silent (s); None = parameters.LAUNCHER."""
+    udp_only: bool = False
+    """The machine's processes on UDP only, without Fast DDS shared memory (dds_transport)."""
 
     def selected(self) -> list[str]:
         chosen = list(self.only) if self.only else list(NODES)
@@ -212,8 +214,8 @@ class Launcher:
         self.bag_path: str | None = None
         self.viewer_address: str | None = None
         self.probe: MachineProbe | None = None
-        self.transport = dds_transport.machine_transport(os.environ, CONFIG_DIR)
-        """The DDS transport of every process it starts (UDP only; their environment over ours)."""
+        self.transport = dds_transport.machine_transport(os.environ, CONFIG_DIR, options.udp_only)
+        """The DDS transport of every process it starts (their environment over ours)."""
 
     # --- the graph ---------------------------------------------------------------------------
 

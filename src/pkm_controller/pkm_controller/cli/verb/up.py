@@ -49,6 +49,10 @@ class UpVerb(Verb):
                             help="discover nodes on the local network too (ROS_AUTOMATIC_DISCOVERY_RANGE="
                                  "SUBNET), e.g. for `--only` subsets on two hosts; default: this host only "
                                  "(unless the environment says otherwise). DDS traffic is not encrypted.")
+        parser.add_argument("--udp-only", action="store_true",
+                            help="the machine's processes on UDP only, without Fast DDS shared memory: "
+                                 "a stopped subscriber cannot make a publish wait (up to 2 s), at more "
+                                 "CPU per publish (README, Transport)")
         parser.add_argument("--silence-timeout", type=float, default=None, metavar="S",
                             help="stop the machine when a node publishes no diagnostics for S seconds "
                                  "(default: silence_timeout_s of parameters.LAUNCHER, 3 s)")
@@ -68,7 +72,8 @@ class UpVerb(Verb):
                                 single_process=args.single_process, record=not args.no_record,
                                 run_name=args.run_name, bag_path=args.bag, rate_hz=args.rate,
                                 realtime_priority=args.realtime_priority, foxglove=args.foxglove,
-                                silence_timeout_s=args.silence_timeout, discovery_wait_s=args.discovery_wait)
+                                silence_timeout_s=args.silence_timeout, discovery_wait_s=args.discovery_wait,
+                                udp_only=args.udp_only)
         if args.foxglove_host is not None:
             options.foxglove_host = args.foxglove_host
         if args.foxglove_port is not None:
