@@ -66,7 +66,8 @@ def _is_ours(profile: str, config_dir: Path) -> bool:
         return False
 
 
-DEFAULT_DESCRIPTION = "shared memory and UDP (rmw's default; --udp-only leaves shared memory out)"
+DEFAULT_DESCRIPTION = ("as the environment sets them (rmw_fastrtps: shared memory and UDP; --udp-only "
+                       "leaves shared memory out)")
 
 
 def machine_transport(environ: Mapping[str, str], config_dir: Path, udp_only: bool) -> MachineTransport:
