@@ -2,7 +2,7 @@
 <!--
   Fast DDS participant profile of the machine's own processes (controller, watchdog, plant,
   aggregator, scene, recorder, live view) in the default, this-host-only discovery when they run
-  on UDP only: `./pkm up --udp-only` (pkm_controller.dds_transport) sets it as
+  on UDP only: `./pkm up` with its udp-only option (pkm_controller.dds_transport) sets it as
   FASTRTPS_DEFAULT_PROFILES_FILE with
   ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT for them, so that rmw_fastrtps applies it as it is.
   Clients (./pkm move, run, ros2 topic echo, Foxglove) keep LOCALHOST and find the machine as
