@@ -20,6 +20,9 @@ from pkm_controller.machine_client import MachineClient, MoveResult  # noqa: F40
 
 CONFIG = REPO_ROOT / "src" / "pkm_controller" / "config"
 NODE_NAMES = {"controller": "pkm_controller", "watchdog": "pkm_watchdog", "plant": "pkm_plant"}
+LOOP_DIAGNOSTICS = {"controller": "pkm_controller: control loop", "plant": "pkm_plant: servo loop",
+                    "watchdog": "pkm_watchdog: inputs"}
+"""The diagnostic status of each machine loop, with its period counters."""
 
 
 def node_argv(node: str, params: Sequence[str] = ()) -> list[str]:

@@ -17,7 +17,7 @@ import pytest
 from conftest import FAST_DISCOVERY, wait_for
 from pkm_controller import fastdds_shm
 from pkm_controller.machine import load_machine
-from ros_client import MachineClient, stall_tolerant_up_args
+from ros_client import LOOP_DIAGNOSTICS, MachineClient, stall_tolerant_up_args
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -103,11 +103,6 @@ def test_single_process_machine_moves_and_stops_cleanly(spawn):
     up.popen.wait(40)
     assert up.popen.returncode == 0, up.output()
     assert not [name for name, pid in pids.items() if _alive(pid)]
-
-
-LOOP_DIAGNOSTICS = {"controller": "pkm_controller: control loop", "plant": "pkm_plant: servo loop",
-                    "watchdog": "pkm_watchdog: inputs"}
-"""The diagnostic status of each machine loop, with its period counters."""
 
 
 def _loop_periods(status) -> int:

@@ -28,8 +28,7 @@ import pytest
 
 from conftest import FAST_DISCOVERY, wait_for
 from pkm_controller.controller_core import ControllerMode
-from ros_client import MachineClient, stall_tolerant_up_args
-from test_ros_launcher import LOOP_DIAGNOSTICS
+from ros_client import LOOP_DIAGNOSTICS, MachineClient, stall_tolerant_up_args
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

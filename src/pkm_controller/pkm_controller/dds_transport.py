@@ -45,6 +45,9 @@ MACHINE_LOOPBACK_PROFILE = "fastdds_machine_loopback.xml"
 127.0.0.1 only."""
 FASTDDS_RMWS = ("", "rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")
 """RMW_IMPLEMENTATION values that mean Fast DDS (unset: Jazzy's default)."""
+DEFAULT_DESCRIPTION = ("as the environment sets them (rmw_fastrtps: shared memory and UDP; --udp-only "
+                       "leaves shared memory out)")
+"""How `./pkm up` names the transport when udp_only is off."""
 
 
 @dataclass(frozen=True)
@@ -64,10 +67,6 @@ def _is_ours(profile: str, config_dir: Path) -> bool:
         return Path(profile).read_bytes() == (config_dir / DISCOVERY_PROFILE).read_bytes()
     except OSError:
         return False
-
-
-DEFAULT_DESCRIPTION = ("as the environment sets them (rmw_fastrtps: shared memory and UDP; --udp-only "
-                       "leaves shared memory out)")
 
 
 def machine_transport(environ: Mapping[str, str], config_dir: Path, udp_only: bool) -> MachineTransport:
